@@ -186,106 +186,6 @@ def _nearest(img: np.ndarray, u: np.ndarray, v: np.ndarray):
     return np.where(inside, img[np.clip(i, 0, H - 1), np.clip(j, 0, W - 1)], np.nan)
 
 
-# --------------------------------------------------------------------------- one view
-
-def _face_candidates(view: View, face_centre, face_normal, face_radius, cos_max) -> np.ndarray:
-    """Faces that can possibly be seen by the view: front-facing within the angle limit (with
-    slack for the face's extent) and projecting near the image. Returns a bool mask."""
-    c = view.center
-    d = c - face_centre
-    dist = np.linalg.norm(d, axis=1)
-    cos = np.einsum("ij,ij->i", d, face_normal) / np.maximum(dist, 1e-12)
-    slack = np.minimum(face_radius / np.maximum(dist, 1e-12), 1.0)
-    ok = cos > cos_max - slack - 1e-6
-    pc = view.to_camera(face_centre[ok])
-    cam = view.camera
-    fov_ok = pc[:, 2] > -face_radius[ok]
-    z = np.maximum(pc[:, 2], 1e-9)
-    # a generous frustum test on the pinhole part (distortion moves pixels by far less)
-    u = cam.fx * pc[:, 0] / z + cam.cx
-    v = cam.fy * pc[:, 1] / z + cam.cy
-    r_px = cam.fx * face_radius[ok] / z
-    W, H = cam.width, cam.height
-    fov_ok &= (u > -0.5 * W - r_px) & (u < 1.5 * W + r_px) & (v > -0.5 * H - r_px) & \
-              (v < 1.5 * H + r_px)
-    if cam.is_fisheye or cam.model == "EQUIRECTANGULAR":
-        fov_ok = pc[:, 2] > -face_radius[ok] if cam.model != "EQUIRECTANGULAR" else \
-            np.ones(len(pc), bool)
-    out = np.zeros(len(face_centre), bool)
-    out[np.flatnonzero(ok)[fov_ok]] = True
-    return out
-
-
-def project_view(view: View, image: np.ndarray, xyz: np.ndarray, normal: np.ndarray,
-                 caster, params: ProjectionParams, g_ref: float, stats: ViewStats,
-                 texel_index: np.ndarray | None = None):
-    """Samples of one view for candidate texels.
-
-    ``image``: (H, W) °C, NaN where unusable. Returns (texel indices into xyz, T, w, angle in
-    degrees, surface gsd in m/px) of the texels this view may contribute to.
-    """
-    cam = view.camera
-    idx = np.arange(len(xyz)) if texel_index is None else texel_index
-    stats.candidates += len(idx)
-    X = xyz[idx]
-    N = normal[idx]
-    d = view.center - X
-    dist = np.linalg.norm(d, axis=1)
-    cos = np.einsum("ij,ij->i", d, N) / np.maximum(dist, 1e-12)
-    keep = cos > np.cos(np.radians(params.max_angle))
-    stats.rejected["angle"] += int((~keep).sum())
-    idx, X, dist, cos = idx[keep], X[keep], dist[keep], cos[keep]
-
-    px, depth = view.project(X)
-    u, v = px[:, 0], px[:, 1]
-    W, H = cam.width, cam.height
-    ok = np.isfinite(u) & np.isfinite(v) & (depth > 0) & (u >= 0) & (v >= 0) & (u < W) & (v < H)
-    stats.rejected["outside image"] += int((~ok).sum())
-    idx, X, dist, cos, u, v = idx[ok], X[ok], dist[ok], cos[ok], u[ok], v[ok]
-
-    b = np.minimum(np.minimum(u, W - u), np.minimum(v, H - v))
-    ok = b >= params.border_margin
-    stats.rejected["image border"] += int((~ok).sum())
-    idx, X, dist, cos, u, v, b = idx[ok], X[ok], dist[ok], cos[ok], u[ok], v[ok], b[ok]
-    if len(idx) == 0:
-        return _empty()
-
-    D = depth_map(view, caster)
-    f = float(np.sqrt(cam.fx * cam.fy))
-    g = dist / f
-    Dp = _bilinear(D, u, v)
-    Dp = np.where(np.isfinite(Dp), Dp, _nearest(D, u, v))
-    tol = params.depth_tol_rel * dist + 2.0 * g / np.maximum(cos, 0.05)
-    visible = np.isfinite(Dp) & (dist <= Dp + tol)
-    stats.rejected["occluded"] += int((~visible).sum())
-    idx, dist, cos, u, v, b, g = (a[visible] for a in (idx, dist, cos, u, v, b, g))
-
-    e_map = edge_distance(depth_edges(D, params.depth_edge_rel))
-    e = _nearest(e_map, u, v)
-    ok = e >= params.edge_margin
-    stats.rejected["depth edge"] += int((~ok).sum())
-    idx, dist, cos, u, v, b, g, e = (a[ok] for a in (idx, dist, cos, u, v, b, g, e))
-
-    sample = _bilinear if params.sampling == "bilinear" else _nearest
-    T = sample(image, u, v)
-    ok = np.isfinite(T)
-    stats.rejected["masked pixel"] += int((~ok).sum())
-    idx, T, cos, b, g, e, dist = idx[ok], T[ok], cos[ok], b[ok], g[ok], e[ok], dist[ok]
-    stats.used += len(idx)
-
-    rb = np.minimum((b - params.border_margin) / params.border_ramp, 1.0)
-    re = np.minimum((e - params.edge_margin) / params.edge_ramp, 1.0)
-    # a texel exactly on the margin still counts a little, so it is never weightless
-    w = cos * (g_ref / g) ** 2 * np.maximum(rb, 1e-3) * np.maximum(re, 1e-3)
-    angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
-    return idx, T.astype(np.float64), w, angle, g / cos, dist
-
-
-def _empty():
-    z = np.zeros(0)
-    return np.zeros(0, np.int64), z, z, z, z, z
-
-
 # --------------------------------------------------------------------------- fusion
 
 def reference_gsd(views: list[View], xyz: np.ndarray) -> float:
@@ -314,107 +214,165 @@ def fuse(surface, views: list[View], images: list[np.ndarray], caster,
             raise KeyboardInterrupt("projection cancelled")
 
 
+def _face_groups(surface):
+    """Texels grouped by face: (order, start, count, centre (F', 3), radius (F',), normal
+    (F', 3)) over the faces that have texels; radius = largest texel distance from the
+    centre (+1 mm), for culling whole faces per view."""
+    xyz, normal, face = surface.xyz, surface.normal, surface.face
+    order = np.argsort(face, kind="stable")
+    sf = face[order]
+    faces_u, start, count = np.unique(sf, return_index=True, return_counts=True)
+    grp = np.repeat(np.arange(len(faces_u)), count)
+    xo = xyz[order]
+    fc = np.stack([np.bincount(grp, weights=xo[:, k], minlength=len(faces_u))
+                   for k in range(3)], 1) / count[:, None]
+    fr = np.zeros(len(faces_u))
+    np.maximum.at(fr, grp, np.linalg.norm(xo - fc[grp], axis=1))
+    fr += 1e-3
+    fn = np.ascontiguousarray(normal[order][start], dtype=np.float64)
+    return order, start, count, fc, fr, fn
+
+
+def _view_arrays(views):
+    """Per-view pose/intrinsics arrays and per-camera lens tables for the kernel."""
+    from .lens_table import lens_table
+
+    cams, view_cam = [], []
+    for v in views:
+        for ci, c in enumerate(cams):
+            if c == v.camera:
+                view_cam.append(ci)
+                break
+        else:
+            cams.append(v.camera)
+            view_cam.append(len(cams) - 1)
+    tables = [lens_table(c) for c in cams]
+    n = max(t[2].shape[0] for t in tables)
+    cam_table = np.full((len(cams), n, n, 2), np.nan)
+    for ci, (_, _, tab) in enumerate(tables):
+        cam_table[ci, :tab.shape[0], :tab.shape[1]] = tab
+    return dict(
+        view_R=np.ascontiguousarray([v.R for v in views], dtype=np.float64).reshape(-1, 3, 3),
+        view_t=np.ascontiguousarray([v.t for v in views], dtype=np.float64).reshape(-1, 3),
+        view_C=np.ascontiguousarray([v.center for v in views], dtype=np.float64).reshape(-1, 3),
+        view_f=np.array([np.sqrt(v.camera.fx * v.camera.fy) for v in views], np.float64),
+        view_wh=np.array([(v.camera.width, v.camera.height) for v in views],
+                         np.int64).reshape(-1, 2),
+        view_cam=np.array(view_cam, np.int64),
+        cam_kind=np.array([t[0] for t in tables], np.int64),
+        cam_meta=np.ascontiguousarray([t[1] for t in tables], dtype=np.float64),
+        cam_table=cam_table)
+
+
+MAP_BUDGET = 1 << 31     # bytes of per-view maps (image, depth, edge distance) held at once
+FACE_CHUNK = 1 << 16     # faces per kernel call (progress and cancel granularity)
+
+
 def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                params: ProjectionParams | None = None):
-    """Generator form of fuse: yields (views done, views) after each view and returns the
-    Fusion, so that a Blender modal operator can run it step by step and cancel it."""
+    """Generator form of fuse: yields (steps done, steps) - one step per view's depth map
+    and one per chunk of faces - and returns the Fusion, so that a Blender modal operator
+    can run it step by step and cancel it.
+
+    Views are fused in groups whose maps fit ``MAP_BUDGET`` (median: all at once); each
+    group's maps are the view's image (float32 °C), depth map and depth-edge distance."""
+    from .fusion_kernel import N_COUNTERS, fuse_faces
+
     params = params or ProjectionParams()
     if params.blend not in ("weighted", "best", "median"):
         raise ValueError(f"unknown blend mode {params.blend!r}")
     if params.sampling not in ("bilinear", "nearest"):
         raise ValueError(f"unknown sampling {params.sampling!r}")
     K = len(surface.xyz)
-    xyz, normal, face = surface.xyz, surface.normal, surface.face
-    g_ref = reference_gsd(views, xyz) if K else 1.0
+    nv = len(views)
+    g_ref = reference_gsd(views, surface.xyz) if K else 1.0
+    acc = np.zeros((K, 4))
+    best = np.full((K, 5), np.nan)
+    best[:, 0] = -1.0
+    best_view = np.full(K, -1, np.int32)
+    want_median = params.blend == "median"
+    med = np.full(K if want_median else 1, np.nan)
+    counts = np.zeros((nv, N_COUNTERS), np.int64)
+    stats = [ViewStats() for _ in views]
 
-    # faces -> their texels (texels sorted by face), for culling whole faces per view
-    order = np.argsort(face, kind="stable")
-    sf = face[order]
-    faces_u, start, count = np.unique(sf, return_index=True, return_counts=True)
-    fc = np.stack([np.bincount(face, weights=xyz[:, k], minlength=faces_u.max() + 1)[faces_u]
-                   for k in range(3)], 1) / count[:, None]
-    fr = np.zeros(len(faces_u))
-    np.maximum.at(fr, np.searchsorted(faces_u, sf),
-                  np.linalg.norm(xyz[order] - fc[np.searchsorted(faces_u, sf)], axis=1))
-    fr += 1e-3
-    fn = normal[order][start]
-    cos_max = np.cos(np.radians(params.max_angle))
+    if K and nv:
+        order, start, count, fc, fr, fn = _face_groups(surface)
+        xyz = np.ascontiguousarray(surface.xyz, dtype=np.float64)
+        normal = np.ascontiguousarray(surface.normal, dtype=np.float64)
+        per_view = [v.camera.width * v.camera.height * 12 for v in views]
+        groups, cur, size = [], [], 0
+        for k, b in enumerate(per_view):
+            if cur and size + b > MAP_BUDGET and not want_median:
+                groups.append(cur)
+                cur, size = [], 0
+            cur.append(k)
+            size += b
+        groups.append(cur)
+        n_chunks = -(-len(start) // FACE_CHUNK)
+        total = nv + len(groups) * n_chunks
+        done = 0
+        from numba import get_num_threads
 
-    sw = np.zeros(K)
-    swt = np.zeros(K)
-    swtt = np.zeros(K)
-    n = np.zeros(K, np.int32)
-    best_w = np.full(K, -1.0)
-    best = np.full(K, -1, np.int32)
-    best_T = np.full(K, np.nan)
-    best_angle = np.full(K, np.nan)
-    best_gsd = np.full(K, np.nan)
-    best_dist = np.full(K, np.nan)
-    med_idx, med_T = [], []
-    stats = []
-    for k, (view, img) in enumerate(zip(views, images)):
-        st = ViewStats()
-        stats.append(st)
-        fmask = _face_candidates(view, fc, fn, fr, cos_max)
-        sel_faces = np.flatnonzero(fmask)
-        if len(sel_faces):
-            lens = count[sel_faces]
-            starts = start[sel_faces]
-            offs = np.repeat(starts - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
-            texels = order[np.arange(lens.sum()) + offs]
-            idx, T, w, ang, gs, ds = project_view(view, img, xyz, normal, caster, params,
-                                                  g_ref, st, texel_index=texels)
-        else:
-            idx, T, w, ang, gs, ds = _empty()
-        if len(idx):
-            n[idx] += 1
-            # float64 sums: the spread sum(w T^2)/sum(w) - mean^2 keeps ~1e-12 degC here
-            sw[idx] += w
-            swt[idx] += w * T
-            swtt[idx] += w * T * T
-            better = w > best_w[idx]
-            bi = idx[better]
-            best_w[bi] = w[better]
-            best[bi] = k
-            best_T[bi] = T[better]
-            best_angle[bi] = ang[better]
-            best_gsd[bi] = gs[better]
-            best_dist[bi] = ds[better]
-            if params.blend == "median":
-                med_idx.append(idx)
-                med_T.append(T)
-        yield k + 1, len(views)
+        n_blocks = 4 * get_num_threads()
+        cos_max = float(np.cos(np.radians(params.max_angle)))
+        for grp in groups:
+            gv = [views[k] for k in grp]
+            va = _view_arrays(gv)
+            off = np.zeros(len(grp), np.int64)
+            off[1:] = np.cumsum([per_view[k] // 12 for k in grp])[:-1]
+            P = sum(per_view[k] // 12 for k in grp)
+            img = np.empty(P, np.float32)
+            dep = np.empty(P, np.float32)
+            edg = np.empty(P, np.float32)
+            for j, k in enumerate(grp):
+                W, H = views[k].camera.width, views[k].camera.height
+                s = slice(off[j], off[j] + W * H)
+                img[s] = np.asarray(images[k], dtype=np.float32).reshape(-1)
+                D = depth_map(views[k], caster)
+                dep[s] = D.reshape(-1)
+                edg[s] = edge_distance(depth_edges(D, params.depth_edge_rel)).reshape(-1)
+                done += 1
+                yield done, total
+            for c0 in range(0, len(start), FACE_CHUNK):
+                sl = slice(c0, c0 + FACE_CHUNK)
+                cnt = np.zeros((n_blocks, len(grp), N_COUNTERS), np.int64)
+                fuse_faces(start[sl], count[sl], order, fc[sl], fr[sl], fn[sl], xyz, normal,
+                           va["view_R"], va["view_t"], va["view_C"], va["view_f"],
+                           va["view_wh"], va["view_cam"], off, img, dep, edg,
+                           va["cam_kind"], va["cam_meta"], va["cam_table"],
+                           cos_max, float(params.border_margin), float(params.border_ramp),
+                           float(params.edge_margin), float(params.edge_ramp),
+                           float(params.depth_tol_rel), params.sampling == "bilinear",
+                           float(g_ref), int(grp[0]), acc, best, best_view, want_median,
+                           med, cnt)
+                counts[grp] += cnt.sum(axis=0)
+                done += 1
+                yield done, total
+            del img, dep, edg
+    else:
+        for k in range(nv):
+            yield k + 1, nv
 
+    for k, st in enumerate(stats):
+        st.candidates = int(counts[k, 0])
+        st.used = int(counts[k, 1])
+        st.rejected = {r: int(counts[k, 2 + j]) for j, r in enumerate(REASONS)}
+    n = acc[:, 3]
     seen = n > 0
     T_out = np.full(K, np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean = swt / sw
-        var = np.maximum(swtt / sw - mean * mean, 0.0)
+        # float64 sums: the spread sum(w T^2)/sum(w) - mean^2 keeps ~1e-12 degC here
+        mean = acc[:, 1] / acc[:, 0]
+        var = np.maximum(acc[:, 2] / acc[:, 0] - mean * mean, 0.0)
     if params.blend == "weighted":
         T_out[seen] = mean[seen]
     elif params.blend == "best":
-        T_out[seen] = best_T[seen]
+        T_out[seen] = best[seen, 1]
     else:
-        T_out[seen] = _group_median(K, med_idx, med_T)[seen]
+        T_out[seen] = med[seen]
     std = np.where(seen, np.sqrt(var), np.nan)
     std[seen & (n == 1)] = 0.0
     return Fusion(T=T_out.astype(np.float32), n=n.astype(np.float32),
-                  std=std.astype(np.float32), best=best.astype(np.float32),
-                  angle=best_angle.astype(np.float32), gsd=best_gsd.astype(np.float32),
-                  distance=best_dist.astype(np.float32),
-                  stats=stats, g_ref=g_ref)
-
-
-def _group_median(K: int, idx_list, val_list) -> np.ndarray:
-    out = np.full(K, np.nan)
-    if not idx_list:
-        return out
-    idx = np.concatenate(idx_list)
-    val = np.concatenate(val_list)
-    o = np.lexsort((val, idx))
-    idx, val = idx[o], val[o]
-    u, start, cnt = np.unique(idx, return_index=True, return_counts=True)
-    lo = start + (cnt - 1) // 2
-    hi = start + cnt // 2
-    out[u] = 0.5 * (val[lo] + val[hi])
-    return out
+                  std=std.astype(np.float32), best=best_view.astype(np.float32),
+                  angle=best[:, 2].astype(np.float32), gsd=best[:, 3].astype(np.float32),
+                  distance=best[:, 4].astype(np.float32), stats=stats, g_ref=g_ref)

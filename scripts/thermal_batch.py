@@ -302,7 +302,7 @@ def _project(ext, args, network, objs, coll, out, markers_report=None) -> None:
         pct = int(100 * k / n)
         if pct // 10 != step["last"]:
             step["last"] = pct // 10
-            log(f"projection {k}/{n} views ({pct} %)")
+            log(f"projection {pct} % (depth maps, then texels; step {k}/{n})")
         return False
 
     inspection = import_module(ext.__name__ + ".addon.inspection")

@@ -150,7 +150,7 @@ def test_batch_writes_exr_glb_blend_report(small_survey, tmp_path):
                             "--out", str(out), "--blend", "weighted", "--max-angle", "75")
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "projection 12/12 views" in r.stderr
+    assert "projection 100 %" in r.stderr and r.stderr.count("] projection ") >= 3
     for name in ("temperature.exr", "model.glb", "model.blend", "report.json"):
         assert (out / name).exists(), name
     report = json.loads((out / "report.json").read_text())

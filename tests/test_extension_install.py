@@ -32,9 +32,19 @@ res = bpy.ops.extensions.package_install_files(
     filepath=os.environ["T3D_ZIP"], repo="user_default", enable_on_install=True)
 out = {"install": sorted(res)}
 out["enabled"] = "bl_ext.user_default.thermal3d" in bpy.context.preferences.addons
-import pycolmap, cv2, OpenEXR, xatlas, tifffile, embreex
+import pycolmap, cv2, OpenEXR, xatlas, tifffile, embreex, numba, llvmlite
 out["modules"] = {m.__name__: m.__file__ for m in (pycolmap, cv2, OpenEXR, xatlas, tifffile,
-                                                   embreex)}
+                                                   embreex, numba, llvmlite)}
+# the compiled projection kernel compiles and runs from the installed extension
+import importlib
+ext = "bl_ext.user_default.thermal3d.addon."
+lt = importlib.import_module(ext + "lens_table")
+fk = importlib.import_module(ext + "fusion_kernel")
+cm = importlib.import_module(ext + "camera_models")
+cam = cm.CameraModel("OPENCV", 64, 48, [50.0, 51.0, 32.5, 24.2, -0.1, 0.02, 1e-3, -1e-3])
+kind, meta, table = lt.lens_table(cam)
+out["kernel_px"] = list(fk._lens(kind, meta[None], table[None], 0, 0.1, -0.05, 1.0))
+out["exact_px"] = cam.img_from_cam([[0.1, -0.05, 1.0]])[0].tolist()
 out["numpy"] = __import__("numpy").__version__
 res = bpy.ops.thermal3d.import_colmap(directory=os.environ["T3D_MODEL"])
 out["import"] = sorted(res)
@@ -77,6 +87,8 @@ def test_zip_installs_enables_and_uses_bundled_wheels(extension_zip, tmp_path):
     out = json.loads(line[0][len("RESULT="):])
     assert out["install"] == ["FINISHED"] and out["enabled"]
     local = os.path.join(str(user), "extensions", ".local")
+    assert abs(out["kernel_px"][0] - out["exact_px"][0]) < 1e-3
+    assert abs(out["kernel_px"][1] - out["exact_px"][1]) < 1e-3
     for name, path in out["modules"].items():
         assert os.path.realpath(path).startswith(os.path.realpath(local)), (name, path)
     assert out["numpy"].startswith("1.26")

@@ -1,0 +1,269 @@
+"""The compiled inner loop of projection and fusion (numba). No bpy.
+
+``fuse_faces`` does, for a range of faces and every texel of them, what addon.projection's
+module docstring describes (angle, lens, border, occlusion, depth edge, sampling, weight),
+for all views at once, texel by texel: each texel's samples are accumulated in registers,
+so threads never share a texel and memory is a few arrays per texel. Views are culled per
+face first (front-facing within the angle limit, inside the view's cone, both with slack
+for the face's extent).
+
+Per-view data come flattened: ``maps`` (3, P) float32 holds each view's image (°C, NaN =
+unusable), depth map (metres along the pixel-centre ray, inf = miss) and depth-edge
+distance (px), row-major, view k's pixels at ``pix_off[k]``. Lens models are tables
+(addon.lens_table). Pixel convention: COLMAP (pixel (j, i) has its centre at
+(j + 0.5, i + 0.5)).
+
+Accumulators (float64, updated in place, so a survey can be fused in groups of views):
+``acc`` (K, 4) = sum w, sum w T, sum w T², n; ``best`` (K, 5) = best w, T, angle (deg),
+gsd (m/px of surface), distance (m); ``best_view`` (K,) int32. ``med`` (K,) receives the
+median of the samples when ``want_median`` (then all views must be in one call).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+# counters per (block, view): candidates, used, then addon.projection.REASONS in order
+C_CAND, C_USED, C_ANGLE, C_OUTSIDE, C_BORDER, C_OCCLUDED, C_EDGE, C_MASKED = range(8)
+N_COUNTERS = 8
+# floating-point liberties that keep NaN/inf semantics (the kernel tests for them)
+_FAST = {"contract", "arcp", "nsz", "afn"}
+
+
+@njit(inline="always", error_model="numpy", fastmath=_FAST)
+def _lens(kind, meta, table, c, x, y, z):
+    """Pixel (u, v) of camera-frame point (x, y, z) through camera c's table; (nan, nan)
+    if it does not project. (Whole arrays + index: slicing per sample would cost a view
+    object and its reference counting.)"""
+    if not z > 1e-12:
+        return math.nan, math.nan
+    if kind == 2:
+        u = (math.atan2(x, z) / (2.0 * math.pi) + 0.5) * meta[c, 0]
+        v = (0.5 - math.atan2(-y, math.sqrt(x * x + z * z)) / math.pi) * meta[c, 1]
+        return u, v
+    if kind == 0:
+        a = x / z
+        b = y / z
+    else:
+        rho = math.sqrt(x * x + y * y)
+        if rho > 1e-15:
+            s = math.atan2(rho, z) / rho
+        else:
+            s = 1.0 / z
+        a = x * s
+        b = y * s
+    n = table.shape[1]
+    fx = (a - meta[c, 0]) / meta[c, 2]
+    fy = (b - meta[c, 1]) / meta[c, 3]
+    if not (fx >= 0.0 and fy >= 0.0 and fx < n - 1 and fy < n - 1):
+        return math.nan, math.nan
+    j = int(fx)
+    i = int(fy)
+    ax = fx - j
+    ay = fy - i
+    w00 = (1.0 - ax) * (1.0 - ay)
+    w01 = ax * (1.0 - ay)
+    w10 = (1.0 - ax) * ay
+    w11 = ax * ay
+    u = (table[c, i, j, 0] * w00 + table[c, i, j + 1, 0] * w01
+         + table[c, i + 1, j, 0] * w10 + table[c, i + 1, j + 1, 0] * w11)
+    v = (table[c, i, j, 1] * w00 + table[c, i, j + 1, 1] * w01
+         + table[c, i + 1, j, 1] * w10 + table[c, i + 1, j + 1, 1] * w11)
+    return u, v
+
+
+@njit(inline="always", error_model="numpy", fastmath=_FAST)
+def _bilinear(m, off, W, H, u, v):
+    """Bilinear sample of map row m at (u, v); NaN if outside or any of the 4 is NaN."""
+    x = u - 0.5
+    y = v - 0.5
+    x0 = math.floor(x)
+    y0 = math.floor(y)
+    if x0 < 0 or y0 < 0 or x0 + 1 >= W or y0 + 1 >= H:
+        return math.nan
+    fx = x - x0
+    fy = y - y0
+    p = off + int(y0) * W + int(x0)
+    a = np.float64(m[p])
+    b = np.float64(m[p + 1])
+    c = np.float64(m[p + W])
+    d = np.float64(m[p + W + 1])
+    return (a * (1 - fx) * (1 - fy) + b * fx * (1 - fy) + c * (1 - fx) * fy + d * fx * fy)
+
+
+@njit(inline="always", error_model="numpy", fastmath=_FAST)
+def _nearest(m, off, W, H, u, v):
+    j = math.floor(u)
+    i = math.floor(v)
+    if j < 0 or i < 0 or j >= W or i >= H:
+        return math.nan
+    return np.float64(m[off + int(i) * W + int(j)])
+
+
+@njit(parallel=True, error_model="numpy", fastmath=_FAST)
+def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, normal,
+               view_R, view_t, view_C, view_f, view_wh, view_cam, pix_off, images, depth,
+               edge, cam_kind, cam_meta, cam_table,
+               max_angle_cos, border_margin, border_ramp, edge_margin, edge_ramp,
+               depth_tol_rel, bilinear, g_ref, view_base,
+               acc, best, best_view, want_median, med, counters):
+    """Fuse the texels of faces ``face_start[f] .. + face_count[f]`` (indices into
+    ``order``, which lists texel indices grouped by face) over all views given.
+
+    ``counters`` (n_blocks, n_views, N_COUNTERS) int64; faces are split into n_blocks
+    contiguous blocks, one per parallel task. ``view_base`` is added to view indices stored
+    in ``best_view`` (views fused in groups)."""
+    n_faces = face_start.shape[0]
+    n_views = view_R.shape[0]
+    cone = np.empty((n_views, 2))
+    for k in range(n_views):
+        a = min(cam_meta[view_cam[k], 4], math.pi)
+        cone[k, 0] = math.cos(a)
+        cone[k, 1] = math.sin(a)
+    n_blocks = counters.shape[0]
+    per = (n_faces + n_blocks - 1) // n_blocks
+    for blk in prange(n_blocks):
+        cand = np.empty(n_views, np.int64)
+        samples = np.empty(n_views if want_median else 1, np.float64)
+        cnt = counters[blk]
+        for f in range(blk * per, min((blk + 1) * per, n_faces)):
+            # --- views that may see some of this face
+            nc = 0
+            cx, cy, cz = face_c[f, 0], face_c[f, 1], face_c[f, 2]
+            for k in range(n_views):
+                dx = view_C[k, 0] - cx
+                dy = view_C[k, 1] - cy
+                dz = view_C[k, 2] - cz
+                dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+                if dist <= 1e-12:
+                    continue
+                slack = min(face_r[f] / dist, 1.0)
+                cosf = (dx * face_n[f, 0] + dy * face_n[f, 1] + dz * face_n[f, 2]) / dist
+                if not cosf > max_angle_cos - slack - 1e-6:
+                    continue
+                # off-axis angle th of the face centre within the view's widest pixel's
+                # angle a plus asin(slack): cos th >= cos a sqrt(1 - slack²) - sin a slack
+                zc = -(view_R[k, 2, 0] * dx + view_R[k, 2, 1] * dy + view_R[k, 2, 2] * dz)
+                if zc < dist * (cone[k, 0] * math.sqrt(1.0 - slack * slack)
+                                - cone[k, 1] * slack) - 1e-6 * dist:
+                    continue
+                cand[nc] = k
+                nc += 1
+            t0 = face_start[f]
+            t1 = t0 + face_count[f]
+            for c in range(nc):
+                cnt[cand[c], C_CAND] += t1 - t0
+            # --- every texel of the face against those views
+            for q in range(t0, t1):
+                i = order[q]
+                X0, X1, X2 = xyz[i, 0], xyz[i, 1], xyz[i, 2]
+                N0, N1, N2 = normal[i, 0], normal[i, 1], normal[i, 2]
+                sw = acc[i, 0]
+                swt = acc[i, 1]
+                swtt = acc[i, 2]
+                nn = acc[i, 3]
+                bw = best[i, 0]
+                ns = 0
+                for c in range(nc):
+                    k = cand[c]
+                    dx = view_C[k, 0] - X0
+                    dy = view_C[k, 1] - X1
+                    dz = view_C[k, 2] - X2
+                    dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+                    cs = (dx * N0 + dy * N1 + dz * N2) / max(dist, 1e-12)
+                    if not cs > max_angle_cos:
+                        cnt[k, C_ANGLE] += 1
+                        continue
+                    # camera frame: R (X - C) = R X + t
+                    pcx = -(view_R[k, 0, 0] * dx + view_R[k, 0, 1] * dy + view_R[k, 0, 2] * dz)
+                    pcy = -(view_R[k, 1, 0] * dx + view_R[k, 1, 1] * dy + view_R[k, 1, 2] * dz)
+                    pcz = -(view_R[k, 2, 0] * dx + view_R[k, 2, 1] * dy + view_R[k, 2, 2] * dz)
+                    cam = view_cam[k]
+                    u, v = _lens(cam_kind[cam], cam_meta, cam_table, cam, pcx, pcy, pcz)
+                    W = view_wh[k, 0]
+                    H = view_wh[k, 1]
+                    if not (u >= 0.0 and v >= 0.0 and u < W and v < H):
+                        cnt[k, C_OUTSIDE] += 1
+                        continue
+                    b = min(min(u, W - u), min(v, H - v))
+                    if not b >= border_margin:
+                        cnt[k, C_BORDER] += 1
+                        continue
+                    off = pix_off[k]
+                    g = dist / view_f[k]
+                    Dp = _bilinear(depth, off, W, H, u, v)
+                    if not math.isfinite(Dp):
+                        Dp = _nearest(depth, off, W, H, u, v)
+                    tol = depth_tol_rel * dist + 2.0 * g / max(cs, 0.05)
+                    if not (math.isfinite(Dp) and dist <= Dp + tol):
+                        cnt[k, C_OCCLUDED] += 1
+                        continue
+                    e = _nearest(edge, off, W, H, u, v)
+                    if not e >= edge_margin:
+                        cnt[k, C_EDGE] += 1
+                        continue
+                    if bilinear:
+                        T = _bilinear(images, off, W, H, u, v)
+                    else:
+                        T = _nearest(images, off, W, H, u, v)
+                    if not math.isfinite(T):
+                        cnt[k, C_MASKED] += 1
+                        continue
+                    cnt[k, C_USED] += 1
+                    rb = min((b - border_margin) / border_ramp, 1.0)
+                    re = min((e - edge_margin) / edge_ramp, 1.0)
+                    r = g_ref / g
+                    w = cs * r * r * max(rb, 1e-3) * max(re, 1e-3)
+                    sw += w
+                    swt += w * T
+                    swtt += w * T * T
+                    nn += 1.0
+                    if want_median:
+                        samples[ns] = T
+                        ns += 1
+                    if w > bw:
+                        bw = w
+                        best[i, 1] = T
+                        best[i, 2] = math.degrees(math.acos(min(max(cs, -1.0), 1.0)))
+                        best[i, 3] = g / cs
+                        best[i, 4] = dist
+                        best_view[i] = view_base + k
+                acc[i, 0] = sw
+                acc[i, 1] = swt
+                acc[i, 2] = swtt
+                acc[i, 3] = nn
+                best[i, 0] = bw
+                if want_median and ns > 0:
+                    s = np.sort(samples[:ns])
+                    med[i] = 0.5 * (s[(ns - 1) // 2] + s[ns // 2])
+
+
+def _cache_per_module(dispatcher):
+    """Cache compiled code on disk (next to this file, as numba's cache=True does), keyed by
+    the module's import name too: the same file imported as ``addon.fusion_kernel`` (tests,
+    scripts) and as ``bl_ext.<repo>.thermal3d.addon.fusion_kernel`` (Blender) must not share
+    a cache entry, because numba's entry refers to the module by name."""
+    from numba.core import caching
+
+    tag = dispatcher.py_func.__module__.replace(".", "_")
+
+    def keyed(base):
+        class Locator(base):
+            def get_disambiguator(self):
+                return f"{super().get_disambiguator()}-{tag}"
+        return Locator
+
+    class Impl(caching.CompileResultCacheImpl):
+        _locator_classes = [keyed(c) for c in caching.CompileResultCacheImpl._locator_classes]
+
+    class Cache(caching.FunctionCache):
+        _impl_class = Impl
+
+    dispatcher._cache = Cache(dispatcher.py_func)
+    return dispatcher
+
+
+_cache_per_module(fuse_faces)

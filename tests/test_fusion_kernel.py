@@ -1,0 +1,108 @@
+"""The compiled projection kernel (addon.fusion_kernel via addon.projection.fuse) against the
+numpy reference implementation (tests/projection_reference.py) on the synthetic survey.
+
+Both follow the formula of addon.projection's docstring; they differ only in the lens model
+(the kernel interpolates a table, < 1e-3 px off) and in float32 storage of the maps, so the
+texels used, their values and the per-view statistics must agree up to that.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+import projection_reference as ref
+from addon import projection
+from addon.atlas import rasterize, unwrap
+from addon.colmap import read_colmap
+from addon.projection import ProjectionParams
+from addon.radiometry import read_radiometric
+from addon.raycast import RayCaster
+from addon.synthetic_thermal import write_survey
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    out = tmp_path_factory.mktemp("kernel")
+    paths = write_survey(str(out), n_views=10, width=160, height=128, supersample=1, seed=3,
+                         ground=False)
+    s = paths["scene"]
+    net = read_colmap(paths["sparse"])
+    images = [read_radiometric(os.path.join(paths["colmap_celsius"], v.stem + ".tiff")).celsius
+              for v in net.views]
+    # a masked block in one image, so that "masked pixel" is exercised
+    images[2] = images[2].copy()
+    images[2][40:60, 50:90] = np.nan
+    atlas = unwrap(s.vertices, s.faces, texture_size=512)
+    surface = rasterize(atlas)
+    return surface, net.views, images, RayCaster(s.vertices, s.faces)
+
+
+def _compare(a, b, tol_T, flips=0.0):
+    seen_a, seen_b = a.n > 0, b.n > 0
+    # the same texels are seen (a handful may flip where a texel sits on a margin)
+    assert (seen_a != seen_b).sum() <= 1e-4 * len(a.n) + 2
+    same_n = a.n == b.n
+    assert same_n.mean() > 0.999
+    both = seen_a & seen_b & same_n
+    dT = np.abs(a.T[both] - b.T[both])
+    if flips:   # nearest: a pixel flips where the texel is within ~1e-3 px of a border
+        assert np.mean(dT > tol_T) < flips
+        both[both] = dT <= tol_T
+    else:
+        assert np.max(dT) < tol_T
+    assert np.array_equal(a.best[both & (a.n == 1)], b.best[both & (a.n == 1)])
+    assert np.mean(a.best[both] == b.best[both]) > 0.999
+    same = both & (a.best == b.best)
+    np.testing.assert_allclose(a.angle[same], b.angle[same], atol=1e-3)
+    np.testing.assert_allclose(a.distance[same], b.distance[same], rtol=1e-6)
+    np.testing.assert_allclose(a.gsd[same], b.gsd[same], rtol=1e-5)
+    assert np.max(np.abs(a.std[both] - b.std[both])) < max(tol_T, 1e-3) or flips
+    assert a.g_ref == b.g_ref
+    for sa, sb in zip(a.stats, b.stats):
+        assert abs(sa.used - sb.used) <= 1e-3 * max(sb.used, 1) + 2
+        for r in projection.REASONS:
+            if r == "angle" or r == "outside image":
+                continue   # the kernel culls by a cone, the reference by a rectangle
+            assert abs(sa.rejected[r] - sb.rejected[r]) <= 1e-3 * max(sb.candidates, 1) + 2, r
+
+
+@pytest.mark.parametrize("blend,sampling", [("weighted", "bilinear"), ("best", "nearest"),
+                                            ("median", "bilinear")])
+def test_kernel_matches_numpy_reference(scene, blend, sampling):
+    surface, views, images, caster = scene
+    p = ProjectionParams(blend=blend, sampling=sampling)
+    got = projection.fuse(surface, views, images, caster, p)
+    want = ref.fuse(surface, views, images, caster, p)
+    # nearest sampling: a lens-table error flips a pixel only at pixel borders
+    if sampling == "bilinear":
+        _compare(got, want, tol_T=0.02)
+    else:
+        _compare(got, want, tol_T=1e-4, flips=0.005)
+    assert (got.n > 0).mean() > 0.5
+    assert sum(s.rejected["masked pixel"] for s in got.stats) > 100
+    assert sum(s.rejected["occluded"] for s in got.stats) > 100
+
+
+def test_view_groups_give_the_same_result(scene, monkeypatch):
+    """Fusing in groups of views (memory budget) gives what one pass gives."""
+    surface, views, images, caster = scene
+    whole = projection.fuse(surface, views, images, caster)
+    monkeypatch.setattr(projection, "MAP_BUDGET", 3 * 160 * 128 * 12)   # 3 views a group
+    monkeypatch.setattr(projection, "FACE_CHUNK", 200)
+    steps = []
+    parts = projection.fuse(surface, views, images, caster,
+                            progress=lambda k, n: steps.append((k, n)) and False)
+    assert steps[-1][0] == steps[-1][1] and len(steps) > len(views) + 4
+    np.testing.assert_array_equal(whole.n, parts.n)
+    np.testing.assert_array_equal(whole.best, parts.best)
+    np.testing.assert_allclose(whole.T, parts.T, atol=1e-5)
+    assert [s.used for s in whole.stats] == [s.used for s in parts.stats]
+
+
+def test_cancel_from_progress(scene):
+    surface, views, images, caster = scene
+    with pytest.raises(KeyboardInterrupt):
+        projection.fuse(surface, views, images, caster, progress=lambda k, n: k >= 2)

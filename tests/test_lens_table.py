@@ -1,0 +1,50 @@
+"""Lens tables (addon.lens_table) and the kernel's lookup against the exact camera models."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from addon import lens_table as lt
+from addon.fusion_kernel import _lens
+from test_camera_models import MODELS, _cam, _cone_points
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_table_matches_exact_model(model):
+    cam = _cam(model)
+    kind, meta, table = lt.lens_table(cam)
+    pts, _ = _cone_points(model)
+    exact = cam.img_from_cam(pts)
+    got = lt.lookup(kind, meta, table, pts)
+    # projection uses the hemisphere in front of the camera (z > 0), as pycolmap's
+    # img_from_cam with check_cheirality; only a panorama images points behind it
+    ok = np.isfinite(exact).all(1) & (pts[:, 2] > 0)
+    assert ok.sum() > 500
+    assert np.isfinite(got[ok]).all(), "a point inside the image fell outside the table"
+    err = np.linalg.norm(got[ok] - exact[ok], axis=1)
+    assert err.max() < 1e-3, err.max()
+    # the compiled lookup is the same function
+    for p, g in zip(pts[:200], got[:200]):
+        u, v = _lens(kind, meta[None], table[None], 0, *p)
+        np.testing.assert_allclose([u, v], g, rtol=0, atol=1e-9)   # NaN where lookup's NaN
+    # every direction that reaches the image is within the culling angle
+    d = pts[ok] / np.linalg.norm(pts[ok], axis=1, keepdims=True)
+    assert np.arccos(np.clip(d[:, 2], -1, 1)).max() <= meta[4] + 1e-9
+
+
+@pytest.mark.parametrize("model", ["OPENCV", "OPENCV_FISHEYE", "FULL_OPENCV", "EUCM"])
+def test_points_behind_or_far_outside_do_not_project(model):
+    cam = _cam(model)
+    kind, meta, table = lt.lens_table(cam)
+    rng = np.random.default_rng(1)
+    behind = rng.normal(size=(500, 3))
+    behind[:, 2] = -np.abs(behind[:, 2]) - 0.01
+    assert np.isnan(lt.lookup(kind, meta, table, behind)).all()
+    # directions well outside the field: NaN or outside the image, never inside it
+    side = np.stack([np.ones(500) * 5.0, rng.uniform(-1, 1, 500), np.full(500, 0.2)], 1)
+    px = lt.lookup(kind, meta, table, side)
+    inside = np.isfinite(px).all(1) & (px[:, 0] >= 0) & (px[:, 0] < cam.width) & \
+        (px[:, 1] >= 0) & (px[:, 1] < cam.height)
+    assert not inside.any()
+    assert np.isnan(_lens(kind, meta[None], table[None], 0, 0.1, 0.1, -1.0)[0])
