@@ -9,7 +9,8 @@ every view (camera centre C, lens model, image of °C with NaN where unusable):
    (COLMAP convention: pixel (j, i) has its centre at (j + 0.5, i + 0.5)).
 3. **Image border**: rejected when p is closer than ``border_margin`` px to the image edge.
 4. **Occlusion**: a depth map per view holds, for every pixel centre, the distance along its
-   ray to the first surface hit (Embree). X is visible when its distance |X - C| does not
+   ray to the first surface hit (rasterised exactly for pinhole-type lenses, addon.zbuffer;
+   Embree rays for fisheye lenses and panoramas). X is visible when its distance |X - C| does not
    exceed the depth interpolated at p by more than ``tol = depth_tol_rel·d + 2·gsd/cos θ``.
 5. **Depth edges**: pixels whose depth differs from a neighbour's by more than
    ``depth_edge_rel`` (relative), or that border a miss (sky), are depth edges; texels whose
@@ -264,6 +265,22 @@ def _view_arrays(views):
         cam_table=cam_table)
 
 
+def _depth_batches(views, caster, batch):
+    """Yields (indices into views, their depth maps) a batch at a time: rasterised in
+    parallel (addon.zbuffer, the same distances as ray casting) for pinhole-type lenses,
+    Embree rays (depth_map) for the others or when ``caster`` has no mesh arrays."""
+    from .zbuffer import can_rasterise, rasterised_depth_maps
+
+    V = getattr(caster, "vertices", None)
+    fast = [j for j, v in enumerate(views) if V is not None and can_rasterise(v.camera)]
+    for b in range(0, len(fast), batch):
+        js = fast[b:b + batch]
+        yield js, rasterised_depth_maps([views[j] for j in js], V, caster.faces)
+    rest = sorted(set(range(len(views))) - set(fast))
+    for j in rest:
+        yield [j], [depth_map(views[j], caster)]
+
+
 MAP_BUDGET = 1 << 31     # bytes of per-view maps (image, depth, edge distance) held at once
 FACE_CHUNK = 1 << 16     # faces per kernel call (progress and cancel granularity)
 
@@ -324,14 +341,15 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
             img = np.empty(P, np.float32)
             dep = np.empty(P, np.float32)
             edg = np.empty(P, np.float32)
-            for j, k in enumerate(grp):
-                W, H = views[k].camera.width, views[k].camera.height
-                s = slice(off[j], off[j] + W * H)
-                img[s] = np.asarray(images[k], dtype=np.float32).reshape(-1)
-                D = depth_map(views[k], caster)
-                dep[s] = D.reshape(-1)
-                edg[s] = edge_distance(depth_edges(D, params.depth_edge_rel)).reshape(-1)
-                done += 1
+            for js, Ds in _depth_batches([views[k] for k in grp], caster, 2 * n_blocks):
+                for j, D in zip(js, Ds):
+                    k = grp[j]
+                    W, H = views[k].camera.width, views[k].camera.height
+                    s = slice(off[j], off[j] + W * H)
+                    img[s] = np.asarray(images[k], dtype=np.float32).reshape(-1)
+                    dep[s] = D.reshape(-1)
+                    edg[s] = edge_distance(depth_edges(D, params.depth_edge_rel)).reshape(-1)
+                    done += 1
                 yield done, total
             for c0 in range(0, len(start), FACE_CHUNK):
                 sl = slice(c0, c0 + FACE_CHUNK)

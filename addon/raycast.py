@@ -27,6 +27,7 @@ class RayCaster:
             raise ValueError("a ray-casting scene needs at least one triangle")
         self.origin = 0.5 * (V.min(axis=0) + V.max(axis=0))
         self.n_faces = len(F)
+        self.vertices, self.faces = V, F   # float64 / int64, for rasterised depth maps
         self._scene = rtcs.EmbreeScene()
         self._mesh = TriangleMesh(self._scene, (V - self.origin).astype(np.float32),
                                   F.astype(np.int32))

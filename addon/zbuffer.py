@@ -1,0 +1,246 @@
+"""Depth maps by rasterisation (numba), exact where ray casting is exact. No bpy.
+
+A view's depth map holds, for every pixel centre, the distance from the camera centre along
+that pixel's ray (lens model undone: ``CameraModel.rays``) to the first surface, inf where the
+ray hits nothing - what addon.projection.depth_map computes with one Embree ray per pixel.
+
+Here the mesh is rasterised instead, for cameras whose model is a pinhole with distortion
+(addon.lens_table.PLANE: every COLMAP model but the fisheye ones, FOV, EUCM and panoramas).
+Undistorting a pixel gives its ray's normalised coordinates (X/Z, Y/Z); in those
+coordinates a triangle's projection is exactly a triangle (perspective maps lines to
+lines), after clipping it to the half-space in front of the camera. So every pixel whose
+normalised point lies inside a triangle's projection sees that triangle's plane at distance
+``t = (n · P0) / (n · r)`` (camera frame, r = the pixel's unit ray), and the smallest such t
+is the first hit: the same number as the ray cast, with no interpolation. Both sides of a
+triangle count, as for Embree. Pixel points are binned in a grid of cells so that a triangle
+visits only the pixels under its bounding box. Views run in parallel, one per thread.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .lens_table import PLANE, kind_of
+
+Z_NEAR = 1e-9   # camera-frame z of the clipping plane (world units)
+
+
+class PixelBins:
+    """The pixel rays of one camera, binned by their normalised coordinates.
+
+    rays (P, 3) unit camera-frame rays of pixel centres (row-major pixel index p = i*W + j;
+    NaN rows have none); ab (P, 2) their normalised coordinates; cells of size (hx, hy) from
+    (x0, y0), nx * ny of them; pixel indices of cell c are order[start[c]:start[c+1]]."""
+
+    def __init__(self, camera):
+        from .projection import pixel_rays
+
+        self.width, self.height = camera.width, camera.height
+        rays = pixel_rays(camera)
+        ok = np.all(np.isfinite(rays), axis=1) & (rays[:, 2] > 1e-12)
+        ab = np.full((len(rays), 2), np.nan)
+        ab[ok] = rays[ok, :2] / rays[ok, 2:3]
+        lo = np.nanmin(ab[ok], axis=0) if ok.any() else np.zeros(2)
+        hi = np.nanmax(ab[ok], axis=0) if ok.any() else np.ones(2)
+        nx, ny = max(camera.width, 1), max(camera.height, 1)
+        h = np.maximum((hi - lo) / (nx, ny), 1e-12) * (1 + 1e-9)
+        cx = np.clip(((ab[:, 0] - lo[0]) / h[0]).astype(np.int64), 0, nx - 1)
+        cy = np.clip(((ab[:, 1] - lo[1]) / h[1]).astype(np.int64), 0, ny - 1)
+        cell = np.where(ok, cy * nx + cx, nx * ny)        # no-ray pixels: a cell past the end
+        order = np.argsort(cell, kind="stable")
+        start = np.searchsorted(cell[order], np.arange(nx * ny + 1))
+        self.rays = np.ascontiguousarray(np.where(ok[:, None], rays, 0.0))
+        self.ab = np.ascontiguousarray(np.where(ok[:, None], ab, 0.0))
+        self.order = order.astype(np.int64)
+        self.start = start.astype(np.int64)
+        self.grid = np.array([lo[0], lo[1], h[0], h[1], nx, ny], np.float64)
+
+
+_BINS: dict = {}
+
+
+def pixel_bins(camera) -> PixelBins:
+    key = hash(camera)
+    hit = _BINS.get(key)
+    if hit is not None and hit[0] == camera:
+        return hit[1]
+    if len(_BINS) > 16:
+        _BINS.clear()
+    bins = PixelBins(camera)
+    _BINS[key] = (camera, bins)
+    return bins
+
+
+def can_rasterise(camera) -> bool:
+    return kind_of(camera) == PLANE
+
+
+@njit(inline="always", error_model="numpy")
+def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, order, ab, rays, D,
+                off):
+    """Rasterise one projected triangle (a, b, c in normalised coordinates) whose plane in
+    the camera frame is n · P = dc into depth buffer D[off:]."""
+    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    if area == 0.0:
+        return
+    s = 1.0 if area > 0 else -1.0
+    x0, y0, hx, hy = grid[0], grid[1], grid[2], grid[3]
+    gnx, gny = int(grid[4]), int(grid[5])
+    i0 = int(math.floor((min(ax, bx, cx) - x0) / hx))
+    i1 = int(math.floor((max(ax, bx, cx) - x0) / hx))
+    j0 = int(math.floor((min(ay, by, cy) - y0) / hy))
+    j1 = int(math.floor((max(ay, by, cy) - y0) / hy))
+    if i1 < 0 or j1 < 0 or i0 >= gnx or j0 >= gny:
+        return
+    i0 = max(i0, 0)
+    j0 = max(j0, 0)
+    i1 = min(i1, gnx - 1)
+    j1 = min(j1, gny - 1)
+    for j in range(j0, j1 + 1):
+        for i in range(i0, i1 + 1):
+            c = j * gnx + i
+            for q in range(start[c], start[c + 1]):
+                p = order[q]
+                px = ab[p, 0]
+                py = ab[p, 1]
+                # inclusive edge tests (both triangles of a shared edge claim it: no cracks)
+                e0 = s * ((bx - ax) * (py - ay) - (by - ay) * (px - ax))
+                e1 = s * ((cx - bx) * (py - by) - (cy - by) * (px - bx))
+                e2 = s * ((ax - cx) * (py - cy) - (ay - cy) * (px - cx))
+                if e0 < 0.0 or e1 < 0.0 or e2 < 0.0:
+                    continue
+                den = nx_ * rays[p, 0] + ny_ * rays[p, 1] + nz_ * rays[p, 2]
+                if den == 0.0:
+                    continue
+                t = dc / den
+                if t > 0.0 and t < D[off + p]:
+                    D[off + p] = t
+
+
+@njit(parallel=True, error_model="numpy")
+def depth_maps(V, F, view_R, view_C, view_bins, pix_off, grids, starts, orders, abs_, rays_,
+               bin_start, D):
+    """Depth maps of several views into D (float64, inf-initialised, view k at pix_off[k]).
+
+    ``view_bins[k]`` selects the view's camera bins; the bins of camera b are
+    grids[b], starts[bin_start[b, 0]:...], orders/abs_/rays_[bin_start[b, 1]:...]."""
+    nv = view_R.shape[0]
+    nvert = V.shape[0]
+    for k in prange(nv):
+        R = view_R[k]
+        C = view_C[k]
+        b = view_bins[k]
+        grid = grids[b]
+        ncell = int(grid[4]) * int(grid[5]) + 1
+        start = starts[bin_start[b, 0]:bin_start[b, 0] + ncell]
+        npx = bin_start[b, 2]
+        order = orders[bin_start[b, 1]:bin_start[b, 1] + npx]
+        ab = abs_[bin_start[b, 1]:bin_start[b, 1] + npx]
+        rays = rays_[bin_start[b, 1]:bin_start[b, 1] + npx]
+        off = pix_off[k]
+        gx0, gy0 = grid[0], grid[1]
+        gx1 = gx0 + grid[2] * grid[4]
+        gy1 = gy0 + grid[3] * grid[5]
+        P = np.empty((nvert, 3))
+        A = np.empty((nvert, 2))          # normalised coordinates (z > Z_NEAR only)
+        for v in range(nvert):
+            dx = V[v, 0] - C[0]
+            dy = V[v, 1] - C[1]
+            dz = V[v, 2] - C[2]
+            P[v, 0] = R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz
+            P[v, 1] = R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz
+            z = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
+            P[v, 2] = z
+            if z > Z_NEAR:
+                A[v, 0] = P[v, 0] / z
+                A[v, 1] = P[v, 1] / z
+        poly = np.empty((4, 3))
+        for f in range(F.shape[0]):
+            a = F[f, 0]
+            bb = F[f, 1]
+            c = F[f, 2]
+            za, zb, zc = P[a, 2], P[bb, 2], P[c, 2]
+            front = za > Z_NEAR and zb > Z_NEAR and zc > Z_NEAR
+            if front:
+                # outside the pixels' box: nothing to do (the common case, cheaply)
+                if (max(A[a, 0], A[bb, 0], A[c, 0]) < gx0 or min(A[a, 0], A[bb, 0], A[c, 0]) > gx1
+                        or max(A[a, 1], A[bb, 1], A[c, 1]) < gy0
+                        or min(A[a, 1], A[bb, 1], A[c, 1]) > gy1):
+                    continue
+            elif za <= Z_NEAR and zb <= Z_NEAR and zc <= Z_NEAR:
+                continue
+            # plane of the triangle, camera frame
+            ux = P[bb, 0] - P[a, 0]
+            uy = P[bb, 1] - P[a, 1]
+            uz = P[bb, 2] - P[a, 2]
+            wx = P[c, 0] - P[a, 0]
+            wy = P[c, 1] - P[a, 1]
+            wz = P[c, 2] - P[a, 2]
+            nx_ = uy * wz - uz * wy
+            ny_ = uz * wx - ux * wz
+            nz_ = ux * wy - uy * wx
+            dc = nx_ * P[a, 0] + ny_ * P[a, 1] + nz_ * P[a, 2]
+            if front:
+                _raster_tri(A[a, 0], A[a, 1], A[bb, 0], A[bb, 1], A[c, 0], A[c, 1],
+                            nx_, ny_, nz_, dc, grid, start, order, ab, rays, D, off)
+                continue
+            # clip against z = Z_NEAR (Sutherland-Hodgman), then fan
+            m = 0
+            idx = (a, bb, c)
+            for e in range(3):
+                p0 = idx[e]
+                p1 = idx[(e + 1) % 3]
+                z0 = P[p0, 2]
+                z1 = P[p1, 2]
+                if z0 > Z_NEAR:
+                    poly[m, 0] = P[p0, 0]
+                    poly[m, 1] = P[p0, 1]
+                    poly[m, 2] = z0
+                    m += 1
+                if (z0 > Z_NEAR) != (z1 > Z_NEAR):
+                    tt = (Z_NEAR - z0) / (z1 - z0)
+                    poly[m, 0] = P[p0, 0] + tt * (P[p1, 0] - P[p0, 0])
+                    poly[m, 1] = P[p0, 1] + tt * (P[p1, 1] - P[p0, 1])
+                    poly[m, 2] = Z_NEAR
+                    m += 1
+            for q in range(1, m - 1):
+                _raster_tri(poly[0, 0] / poly[0, 2], poly[0, 1] / poly[0, 2],
+                            poly[q, 0] / poly[q, 2], poly[q, 1] / poly[q, 2],
+                            poly[q + 1, 0] / poly[q + 1, 2], poly[q + 1, 1] / poly[q + 1, 2],
+                            nx_, ny_, nz_, dc, grid, start, order, ab, rays, D, off)
+
+
+def rasterised_depth_maps(views, V, F) -> list[np.ndarray]:
+    """(H, W) float64 depth maps of views (all rasterisable), computed in parallel."""
+    cams, view_bins = [], []
+    for v in views:
+        for ci, c in enumerate(cams):
+            if c == v.camera:
+                view_bins.append(ci)
+                break
+        else:
+            cams.append(v.camera)
+            view_bins.append(len(cams) - 1)
+    bins = [pixel_bins(c) for c in cams]
+    bin_start = np.zeros((len(bins), 3), np.int64)
+    s0 = s1 = 0
+    for i, b in enumerate(bins):
+        bin_start[i] = (s0, s1, len(b.order))
+        s0 += len(b.start)
+        s1 += len(b.order)
+    sizes = [v.camera.width * v.camera.height for v in views]
+    off = np.zeros(len(views), np.int64)
+    off[1:] = np.cumsum(sizes)[:-1]
+    D = np.full(int(sum(sizes)), np.inf)
+    depth_maps(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, np.int64),
+               np.ascontiguousarray([v.R for v in views], dtype=np.float64).reshape(-1, 3, 3),
+               np.ascontiguousarray([v.center for v in views], dtype=np.float64).reshape(-1, 3),
+               np.array(view_bins, np.int64), off, np.stack([b.grid for b in bins]),
+               np.concatenate([b.start for b in bins]), np.concatenate([b.order for b in bins]),
+               np.concatenate([b.ab for b in bins]), np.concatenate([b.rays for b in bins]),
+               bin_start, D)
+    return [D[o:o + n].reshape(v.camera.height, v.camera.width)
+            for o, n, v in zip(off, sizes, views)]

@@ -1,0 +1,76 @@
+"""Rasterised depth maps (addon.zbuffer) against Embree ray casting (projection.depth_map)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from addon import projection, zbuffer
+from addon.camera_models import CameraModel
+from addon.network import View
+from addon.raycast import RayCaster
+from addon.synthetic_thermal import survey_network, thermal_camera, write_survey
+
+
+def _look_at(cam, C, target, up=(0, 0, 1)):
+    z = np.asarray(target, float) - C
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z])
+    return View(name="v.tif", camera=cam, R=R, t=-R @ C)
+
+
+def _compare(views, V, F, max_bad=0.0):
+    caster = RayCaster(V, F)
+    got = zbuffer.rasterised_depth_maps(views, V, F)
+    for v, D in zip(views, got):
+        ref = projection.depth_map(v, caster)
+        fin = np.isfinite(ref)
+        assert fin.any()
+        # hit / miss agree except on a few grazing pixels; distances agree to float32
+        assert np.mean(np.isfinite(D) != fin) <= max_bad
+        both = fin & np.isfinite(D)
+        rel = np.abs(D[both] - ref[both]) / ref[both]
+        assert np.mean(rel > 1e-5) <= max_bad
+        assert np.median(rel) < 1e-6
+
+
+def test_synthetic_survey_with_distortion_and_occluder(tmp_path):
+    paths = write_survey(str(tmp_path), n_views=6, width=160, height=128, supersample=1,
+                         seed=5, ground=True)
+    s = paths["scene"]
+    net = survey_network(thermal_camera("opencv", 160, 128), s, 6, 5)
+    assert zbuffer.can_rasterise(net.views[0].camera)
+    _compare(net.views, s.vertices, s.faces, max_bad=2e-3)
+
+
+def test_large_triangles_behind_the_camera_and_back_faces():
+    """Two triangles of a 200 m plane through the camera's position (part behind it: clipped
+    at the near plane) and a quad seen from its back side."""
+    cam = CameraModel("OPENCV", 96, 80, [80.0, 82.0, 47.3, 41.1, -0.2, 0.05, 1e-3, -1e-3])
+    V = np.array([[-100, -100, -1.0], [100, -100, -1.0], [100, 100, -1.0], [-100, 100, -1.0],
+                  [-2, 5, -3], [2, 5, -3], [2, 5, 1], [-2, 5, 1]], float)
+    F = np.array([[0, 1, 2], [0, 2, 3],        # ground plane z = -1, normal up
+                  [4, 6, 5], [4, 7, 6]])       # wall y = 5, normal toward +y (away)
+    views = [_look_at(cam, np.array([0.0, 0.0, 0.5]), [0, 5, -0.5]),
+             _look_at(cam, np.array([0.3, -1.0, 0.2]), [0.5, 3, -2.0])]
+    _compare(views, V, F, max_bad=2e-3)
+
+
+def test_camera_inside_a_box_every_ray_hits():
+    cam = CameraModel("PINHOLE", 64, 48, [40.0, 40.0, 32.0, 24.0])
+    c = np.array([[x, y, z] for x in (-3, 3) for y in (-2, 2) for z in (-1, 4)], float)
+    F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    views = [_look_at(cam, np.array([0.5, 0.2, 1.0]), t) for t in
+             ([3, 0, 1], [0, 2, 0], [-1, -1, 4], [0.2, 0.1, -1])]
+    got = zbuffer.rasterised_depth_maps(views, c, F)
+    assert all(np.isfinite(D).all() for D in got)
+    _compare(views, c, F)
+
+
+def test_fisheye_is_left_to_ray_casting():
+    assert not zbuffer.can_rasterise(thermal_camera("opencv", 64, 48).__class__(
+        "OPENCV_FISHEYE", 64, 48, [30.0, 30.0, 32.0, 24.0, 0.01, 0.0, 0.0, 0.0]))
