@@ -3,6 +3,8 @@
 register()/unregister() only; the engine is in addon/, Blender glue in operators/ and panels/.
 """
 
+from .operators.gltf_export import glTF2ExportUserExtension  # noqa: F401 - glTF export hook
+
 
 def register():
     from . import operators, panels

@@ -9,7 +9,6 @@ exporter flips it back, so TEXCOORD_0 addresses temperature.exr like any glTF te
 
 from __future__ import annotations
 
-import os
 
 import bpy
 import numpy as np
@@ -358,36 +357,18 @@ def thermal_material(temperature: bpy.types.Image, vmin: float, vmax: float,
     return mat
 
 
-def export_glb(obj: bpy.types.Object, path: str, color: bpy.types.Image) -> None:
-    """Write obj as GLB with Blender's glTF exporter: mesh, TEXCOORD_0 = the 'Thermal' UVs,
-    base colour = the colour-mapped texture (a plain material on a temporary copy)."""
-    tmp_mat = bpy.data.materials.new("Thermal 3D (glTF)")
-    _use_nodes(tmp_mat)
-    nt = tmp_mat.node_tree
-    bsdf = next(n for n in nt.nodes if n.type == "BSDF_PRINCIPLED")
-    tex = nt.nodes.new("ShaderNodeTexImage")
-    tex.image = color
-    nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
-    dup = obj.copy()
-    dup.data = obj.data.copy()
-    dup.data.materials.clear()
-    dup.data.materials.append(tmp_mat)
-    bpy.context.scene.collection.objects.link(dup)
-    try:
-        for o in bpy.context.view_layer.objects:
-            o.select_set(False)
-        dup.select_set(True)
-        bpy.context.view_layer.objects.active = dup
-        tmp = path + ".tmp.glb"
-        bpy.ops.export_scene.gltf(filepath=tmp, export_format="GLB", use_selection=True,
-                                  export_apply=False, export_texcoords=True,
-                                  export_normals=True, export_materials="EXPORT")
-        os.replace(tmp, path)
-    finally:
-        me = dup.data
-        bpy.data.objects.remove(dup)
-        bpy.data.meshes.remove(me)
-        bpy.data.materials.remove(tmp_mat)
+def export_glb(obj: bpy.types.Object, path: str, color: bpy.types.Image | None = None,
+               **options) -> dict:
+    """Write obj as GLB with Blender's glTF exporter (operators.gltf_export): mesh,
+    TEXCOORD_0 = the 'Thermal' UVs, base colour = the palette texture, the temperature data
+    texture, the legend and ``asset.extras.thermal3d``; returns that metadata.
+
+    ``color`` is not used: the base-colour texture is rendered from the object's temperatures
+    with its material's palette and range, so that it always matches the metadata.
+    ``options`` go to ``gltf_export.export_thermal_glb`` (palette, reverse, vrange, ...)."""
+    from .gltf_export import export_thermal_glb
+
+    return export_thermal_glb(obj, path, **options)
 
 
 def colour_texture(T: np.ndarray, palette="iron", vrange=None):
