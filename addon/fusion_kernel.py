@@ -35,8 +35,8 @@ _FAST = {"contract", "arcp", "nsz", "afn"}
 
 @njit(inline="always", error_model="numpy", fastmath=_FAST)
 def _lens(kind, meta, table, c, x, y, z):
-    """Pixel (u, v) of camera-frame point (x, y, z) through camera c's table; (nan, nan)
-    if it does not project. (Whole arrays + index: slicing per sample would cost a view
+    """Pixel (u, v) of camera-frame point (x, y, z) through camera c's table (meta from
+    kernel_meta); (nan, nan) if it does not project. (Whole arrays + index: slicing per sample would cost a view
     object and its reference counting.)"""
     if not z > 1e-12:
         return math.nan, math.nan
@@ -45,8 +45,9 @@ def _lens(kind, meta, table, c, x, y, z):
         v = (0.5 - math.atan2(-y, math.sqrt(x * x + z * z)) / math.pi) * meta[c, 1]
         return u, v
     if kind == 0:
-        a = x / z
-        b = y / z
+        iz = 1.0 / z
+        a = x * iz
+        b = y * iz
     else:
         rho = math.sqrt(x * x + y * y)
         if rho > 1e-15:
@@ -56,8 +57,8 @@ def _lens(kind, meta, table, c, x, y, z):
         a = x * s
         b = y * s
     n = table.shape[1]
-    fx = (a - meta[c, 0]) / meta[c, 2]
-    fy = (b - meta[c, 1]) / meta[c, 3]
+    fx = (a - meta[c, 0]) * meta[c, 5]
+    fy = (b - meta[c, 1]) * meta[c, 6]
     if not (fx >= 0.0 and fy >= 0.0 and fx < n - 1 and fy < n - 1):
         return math.nan, math.nan
     j = int(fx)
@@ -80,13 +81,15 @@ def _bilinear(m, off, W, H, u, v):
     """Bilinear sample of map row m at (u, v); NaN if outside or any of the 4 is NaN."""
     x = u - 0.5
     y = v - 0.5
-    x0 = math.floor(x)
-    y0 = math.floor(y)
-    if x0 < 0 or y0 < 0 or x0 + 1 >= W or y0 + 1 >= H:
+    if not (x >= 0.0 and y >= 0.0):
+        return math.nan
+    x0 = int(x)           # = floor(x) for x >= 0
+    y0 = int(y)
+    if x0 + 1 >= W or y0 + 1 >= H:
         return math.nan
     fx = x - x0
     fy = y - y0
-    p = off + int(y0) * W + int(x0)
+    p = off + y0 * W + x0
     a = np.float64(m[p])
     b = np.float64(m[p + 1])
     c = np.float64(m[p + W])
@@ -96,11 +99,27 @@ def _bilinear(m, off, W, H, u, v):
 
 @njit(inline="always", error_model="numpy", fastmath=_FAST)
 def _nearest(m, off, W, H, u, v):
-    j = math.floor(u)
-    i = math.floor(v)
-    if j < 0 or i < 0 or j >= W or i >= H:
+    if not (u >= 0.0 and v >= 0.0):
         return math.nan
-    return np.float64(m[off + int(i) * W + int(j)])
+    j = int(u)
+    i = int(v)
+    if j >= W or i >= H:
+        return math.nan
+    return np.float64(m[off + i * W + j])
+
+
+@njit(error_model="numpy")
+def kernel_meta(cam_meta, n):
+    """lens_table meta (C, 5) -> (C, 9): + inverse grid steps and the grid's far corner
+    (x0 + (n-1) step_x, y0 + (n-1) step_y), as _lens and the face culling use them."""
+    meta = np.empty((cam_meta.shape[0], 9))
+    for c in range(cam_meta.shape[0]):
+        meta[c, :5] = cam_meta[c, :5]
+        meta[c, 5] = 1.0 / cam_meta[c, 2] if cam_meta[c, 2] != 0 else 0.0
+        meta[c, 6] = 1.0 / cam_meta[c, 3] if cam_meta[c, 3] != 0 else 0.0
+        meta[c, 7] = cam_meta[c, 0] + cam_meta[c, 2] * (n - 1)
+        meta[c, 8] = cam_meta[c, 1] + cam_meta[c, 3] * (n - 1)
+    return meta
 
 
 @njit(parallel=True, error_model="numpy", fastmath=_FAST)
@@ -119,10 +138,17 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, norma
     n_faces = face_start.shape[0]
     n_views = view_R.shape[0]
     cone = np.empty((n_views, 2))
+    inv_f = np.empty(n_views)
+    gf2 = np.empty(n_views)
     for k in range(n_views):
         a = min(cam_meta[view_cam[k], 4], math.pi)
         cone[k, 0] = math.cos(a)
         cone[k, 1] = math.sin(a)
+        inv_f[k] = 1.0 / view_f[k]
+        gf2[k] = (g_ref * view_f[k]) ** 2      # (g_ref / g)² = gf2 / dist²
+    meta = kernel_meta(cam_meta, cam_table.shape[1])
+    inv_br = 1.0 / border_ramp
+    inv_er = 1.0 / edge_ramp
     n_blocks = counters.shape[0]
     per = (n_faces + n_blocks - 1) // n_blocks
     for blk in prange(n_blocks):
@@ -150,6 +176,19 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, norma
                 if zc < dist * (cone[k, 0] * math.sqrt(1.0 - slack * slack)
                                 - cone[k, 1] * slack) - 1e-6 * dist:
                     continue
+                cam = view_cam[k]
+                r = face_r[f]
+                if cam_kind[cam] == 0 and zc > 2.0 * r:
+                    # normalised coordinates of the face's points lie within sl of the
+                    # centre's: |x/z - xc/zc| <= r (1 + |xc/zc|) / (zc - r)
+                    xc = -(view_R[k, 0, 0] * dx + view_R[k, 0, 1] * dy + view_R[k, 0, 2] * dz)
+                    yc = -(view_R[k, 1, 0] * dx + view_R[k, 1, 1] * dy + view_R[k, 1, 2] * dz)
+                    a = xc / zc
+                    b = yc / zc
+                    sl = r * (1.0 + max(abs(a), abs(b))) / (zc - r) + 1e-9
+                    if (a + sl < meta[cam, 0] or a - sl > meta[cam, 7]
+                            or b + sl < meta[cam, 1] or b - sl > meta[cam, 8]):
+                        continue
                 cand[nc] = k
                 nc += 1
             t0 = face_start[f]
@@ -166,23 +205,28 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, norma
                 swtt = acc[i, 2]
                 nn = acc[i, 3]
                 bw = best[i, 0]
+                bk = -1                     # best view of this call, if any
+                bT = bcs = bd = 0.0
                 ns = 0
                 for c in range(nc):
                     k = cand[c]
                     dx = view_C[k, 0] - X0
                     dy = view_C[k, 1] - X1
                     dz = view_C[k, 2] - X2
-                    dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-                    cs = (dx * N0 + dy * N1 + dz * N2) / max(dist, 1e-12)
-                    if not cs > max_angle_cos:
+                    d2 = dx * dx + dy * dy + dz * dz
+                    dist = math.sqrt(d2)
+                    dn = dx * N0 + dy * N1 + dz * N2
+                    if not (dn > max_angle_cos * dist and dist > 1e-12):
                         cnt[k, C_ANGLE] += 1
                         continue
+                    inv_d = 1.0 / dist
+                    cs = dn * inv_d
                     # camera frame: R (X - C) = R X + t
                     pcx = -(view_R[k, 0, 0] * dx + view_R[k, 0, 1] * dy + view_R[k, 0, 2] * dz)
                     pcy = -(view_R[k, 1, 0] * dx + view_R[k, 1, 1] * dy + view_R[k, 1, 2] * dz)
                     pcz = -(view_R[k, 2, 0] * dx + view_R[k, 2, 1] * dy + view_R[k, 2, 2] * dz)
                     cam = view_cam[k]
-                    u, v = _lens(cam_kind[cam], cam_meta, cam_table, cam, pcx, pcy, pcz)
+                    u, v = _lens(cam_kind[cam], meta, cam_table, cam, pcx, pcy, pcz)
                     W = view_wh[k, 0]
                     H = view_wh[k, 1]
                     if not (u >= 0.0 and v >= 0.0 and u < W and v < H):
@@ -193,12 +237,14 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, norma
                         cnt[k, C_BORDER] += 1
                         continue
                     off = pix_off[k]
-                    g = dist / view_f[k]
+                    g = dist * inv_f[k]
                     Dp = _bilinear(depth, off, W, H, u, v)
                     if not math.isfinite(Dp):
                         Dp = _nearest(depth, off, W, H, u, v)
-                    tol = depth_tol_rel * dist + 2.0 * g / max(cs, 0.05)
-                    if not (math.isfinite(Dp) and dist <= Dp + tol):
+                    # dist <= Dp + depth_tol_rel dist + 2 g / max(cs, 0.05), no division
+                    # (a miss, Dp = inf, or NaN: not visible)
+                    if not (math.isfinite(Dp) and
+                            (dist - Dp - depth_tol_rel * dist) * max(cs, 0.05) <= 2.0 * g):
                         cnt[k, C_OCCLUDED] += 1
                         continue
                     e = _nearest(edge, off, W, H, u, v)
@@ -213,10 +259,9 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, norma
                         cnt[k, C_MASKED] += 1
                         continue
                     cnt[k, C_USED] += 1
-                    rb = min((b - border_margin) / border_ramp, 1.0)
-                    re = min((e - edge_margin) / edge_ramp, 1.0)
-                    r = g_ref / g
-                    w = cs * r * r * max(rb, 1e-3) * max(re, 1e-3)
+                    rb = min((b - border_margin) * inv_br, 1.0)
+                    re = min((e - edge_margin) * inv_er, 1.0)
+                    w = cs * gf2[k] * inv_d * inv_d * max(rb, 1e-3) * max(re, 1e-3)
                     sw += w
                     swt += w * T
                     swtt += w * T * T
@@ -226,16 +271,21 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, norma
                         ns += 1
                     if w > bw:
                         bw = w
-                        best[i, 1] = T
-                        best[i, 2] = math.degrees(math.acos(min(max(cs, -1.0), 1.0)))
-                        best[i, 3] = g / cs
-                        best[i, 4] = dist
-                        best_view[i] = view_base + k
+                        bk = k
+                        bT = T
+                        bcs = cs
+                        bd = dist
                 acc[i, 0] = sw
                 acc[i, 1] = swt
                 acc[i, 2] = swtt
                 acc[i, 3] = nn
                 best[i, 0] = bw
+                if bk >= 0:
+                    best[i, 1] = bT
+                    best[i, 2] = math.degrees(math.acos(min(max(bcs, -1.0), 1.0)))
+                    best[i, 3] = bd * inv_f[bk] / bcs
+                    best[i, 4] = bd
+                    best_view[i] = view_base + bk
                 if want_median and ns > 0:
                     s = np.sort(samples[:ns])
                     med[i] = 0.5 * (s[(ns - 1) // 2] + s[ns // 2])

@@ -43,7 +43,8 @@ fk = importlib.import_module(ext + "fusion_kernel")
 cm = importlib.import_module(ext + "camera_models")
 cam = cm.CameraModel("OPENCV", 64, 48, [50.0, 51.0, 32.5, 24.2, -0.1, 0.02, 1e-3, -1e-3])
 kind, meta, table = lt.lens_table(cam)
-out["kernel_px"] = list(fk._lens(kind, meta[None], table[None], 0, 0.1, -0.05, 1.0))
+out["kernel_px"] = list(fk._lens(kind, fk.kernel_meta(meta[None], table.shape[0]), table[None],
+                                0, 0.1, -0.05, 1.0))
 out["exact_px"] = cam.img_from_cam([[0.1, -0.05, 1.0]])[0].tolist()
 out["numpy"] = __import__("numpy").__version__
 res = bpy.ops.thermal3d.import_colmap(directory=os.environ["T3D_MODEL"])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from addon import lens_table as lt
-from addon.fusion_kernel import _lens
+from addon.fusion_kernel import _lens, kernel_meta
 from test_camera_models import MODELS, _cam, _cone_points
 
 
@@ -26,7 +26,7 @@ def test_table_matches_exact_model(model):
     assert err.max() < 1e-3, err.max()
     # the compiled lookup is the same function
     for p, g in zip(pts[:200], got[:200]):
-        u, v = _lens(kind, meta[None], table[None], 0, *p)
+        u, v = _lens(kind, kernel_meta(meta[None], table.shape[0]), table[None], 0, *p)
         np.testing.assert_allclose([u, v], g, rtol=0, atol=1e-9)   # NaN where lookup's NaN
     # every direction that reaches the image is within the culling angle
     d = pts[ok] / np.linalg.norm(pts[ok], axis=1, keepdims=True)
@@ -47,4 +47,4 @@ def test_points_behind_or_far_outside_do_not_project(model):
     inside = np.isfinite(px).all(1) & (px[:, 0] >= 0) & (px[:, 0] < cam.width) & \
         (px[:, 1] >= 0) & (px[:, 1] < cam.height)
     assert not inside.any()
-    assert np.isnan(_lens(kind, meta[None], table[None], 0, 0.1, 0.1, -1.0)[0])
+    assert np.isnan(_lens(kind, kernel_meta(meta[None], table.shape[0]), table[None], 0, 0.1, 0.1, -1.0)[0])
