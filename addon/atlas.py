@@ -317,20 +317,23 @@ def unwrap(V, F, texel_size: float | None = None, texture_size: int | None = Non
         ok = packed[0].atlas_count == 1 and max(packed[0].width, packed[0].height) <= S
         return ok, packed
 
-    lo = hi = None                            # largest fitting / smallest failing scale
+    # Each xatlas repack of a large mesh takes seconds: try the scaled guess, then one step
+    # of 5 % up (kept if it fits); shrink by 8 % steps only while nothing fits. The texel
+    # size is thus within about 5 % of the densest packing xatlas could find.
+    lo = None                                 # largest fitting scale and its packing
     tpu = guess
     for _ in range(16):
         ok, packed = fits(tpu)
         if ok:
-            lo = (tpu, packed)
-        else:
-            hi = tpu
-        if lo is not None and hi is not None:
-            if hi / lo[0] < 1.04:
+            if lo is not None:
+                lo = (tpu, packed)
                 break
-            tpu = math.sqrt(lo[0] * hi)
+            lo = (tpu, packed)
+            tpu *= 1.05
+        elif lo is not None:
+            break
         else:
-            tpu = tpu * 1.08 if ok else tpu * 0.92
+            tpu *= 0.92
     if lo is None:
         raise SurveyError(f"the charts of the mesh could not be packed into one {S} x {S} "
                           "texture.", hint="Use a larger --texture-size or a --texel-size.")
