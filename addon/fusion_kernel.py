@@ -14,7 +14,7 @@ distance (px), row-major, view k's pixels at ``pix_off[k]``. Lens models are tab
 (j + 0.5, i + 0.5)).
 
 Accumulators (float64, updated in place, so a survey can be fused in groups of views):
-``acc`` (K, 4) = sum w, sum w T, sum w T², n; ``best`` (K, 5) = best w, T, angle (deg),
+``acc`` (K, 4) = sum w, sum w T, sum w T², n; ``best`` (K, 5) float32 = best w, T, angle (deg),
 gsd (m/px of surface), distance (m); ``best_view`` (K,) int32. ``med`` (K,) receives the
 median of the samples when ``want_median`` (then all views must be in one call).
 """

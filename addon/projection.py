@@ -304,7 +304,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
     nv = len(views)
     g_ref = reference_gsd(views, surface.xyz) if K else 1.0
     acc = np.zeros((K, 4))
-    best = np.full((K, 5), np.nan)
+    best = np.full((K, 5), np.nan, np.float32)   # w, T, angle, gsd, distance (float32 out)
     best[:, 0] = -1.0
     best_view = np.full(K, -1, np.int32)
     want_median = params.blend == "median"
