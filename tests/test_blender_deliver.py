@@ -1,0 +1,95 @@
+"""Deliverables from Blender: orthophoto, attributed point cloud and web viewer of a thermal
+object, checked against the synthetic survey's analytic temperature field."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import tifffile
+
+from addon.gltf_data import read_glb_temperatures
+from addon.pointcloud import read_ply
+from addon.synthetic_thermal import write_survey
+from test_blender_project import _import_survey
+
+
+@pytest.fixture(scope="module")
+def survey(tmp_path_factory):
+    out = tmp_path_factory.mktemp("deliver")
+    return write_survey(str(out), n_views=12, width=192, height=160, supersample=2, seed=1,
+                        ground=False)
+
+
+@pytest.fixture()
+def thermal(blank, survey, tmp_path):
+    bpy = blank
+    mesh, coll = _import_survey(bpy, survey)
+    assert bpy.ops.thermal3d.project(survey=coll, image_dir=survey["colmap_celsius"],
+                                     output_dir=str(tmp_path / "job")) == {"FINISHED"}
+    obj = bpy.data.objects[mesh.name + " thermal"]
+    bpy.context.view_layer.objects.active = obj
+    return bpy, obj
+
+
+def test_orthophoto_of_selected_facade(thermal, survey, tmp_path):
+    bpy, obj = thermal
+    scene = survey["scene"]
+    sel = scene.side == 0                        # the -y facade
+    obj.data.polygons.foreach_set("select", sel)
+    path = tmp_path / "facade.tif"
+    assert bpy.ops.thermal3d.export_orthophoto(filepath=str(path), pixel_mm=50.0,
+                                               max_depth=0.3) == {"FINISHED"}
+    T = tifffile.imread(str(path))
+    meta = json.loads(tifffile.TiffFile(str(path)).pages[0].description)
+    g = meta["grid"]
+    assert meta["units"] == "degC" and meta["pixel_size_m"] == pytest.approx(0.05)
+    rows, cols = np.nonzero(np.isfinite(T))
+    assert len(rows) > 0.6 * T.size
+    P = (np.array(g["corner_world"]) + (cols[:, None] + 0.5) * g["col_step_world"]
+         + (rows[:, None] + 0.5) * g["row_step_world"])
+    # pixel centres lie on the facade plane y = min(y), facing -y
+    assert np.allclose(P[:, 1], scene.vertices[scene.faces[sel]][..., 1].mean(), atol=0.05)
+    truth = scene.temperature(P)
+    err = np.abs(T[rows, cols] - truth)
+    assert np.median(err) < 0.1, np.median(err)
+    assert (tmp_path / "facade.png").exists()
+    # never overwrites
+    before = path.read_bytes()
+    with pytest.raises(RuntimeError, match="already exists"):
+        bpy.ops.thermal3d.export_orthophoto(filepath=str(path))
+    assert path.read_bytes() == before
+
+
+def test_point_cloud_at_vertices(thermal, survey, tmp_path):
+    bpy, obj = thermal
+    scene = survey["scene"]
+    path = tmp_path / "points.ply"
+    assert bpy.ops.thermal3d.export_points(filepath=str(path)) == {"FINISHED"}
+    xyz, props, header = read_ply(str(path))
+    assert {"temperature", "views", "spread"} <= set(props)
+    assert len(xyz) == len(obj.data.vertices)     # the atlas splits vertices at seams
+    ok = np.isfinite(props["temperature"])
+    assert ok.mean() > 0.7 and (props["views"][ok] >= 1).all()   # the base is unseen
+    truth = scene.temperature(xyz[ok].astype(np.float64))
+    assert np.median(np.abs(props["temperature"][ok] - truth)) < 0.15
+
+
+def test_web_viewer_and_glb(thermal, tmp_path):
+    bpy, obj = thermal
+    path = tmp_path / "site" / "viewer.html"
+    path.parent.mkdir()
+    assert bpy.ops.thermal3d.export_viewer(filepath=str(path)) == {"FINISHED"}
+    html = path.read_text(encoding="utf-8")
+    assert "<html" in html.lower() and len(html) > 500_000     # three.js and the GLB inline
+    T, meta = read_glb_temperatures((tmp_path / "site" / "viewer.glb").read_bytes())
+    import importlib
+
+    ts = importlib.import_module("bl_ext.user_default.thermal3d.operators.thermal_scene")
+    want = ts.texture_of(obj)
+    f = np.isfinite(want)
+    assert np.array_equal(np.isfinite(T), f)
+    assert np.max(np.abs(T[f] - want[f])) <= 0.0006
+    with pytest.raises(RuntimeError, match="already exists"):
+        bpy.ops.thermal3d.export_viewer(filepath=str(path))
