@@ -341,7 +341,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
             img = np.empty(P, np.float32)
             dep = np.empty(P, np.float32)
             edg = np.empty(P, np.float32)
-            for js, Ds in _depth_batches([views[k] for k in grp], caster, 2 * n_blocks):
+            for js, Ds in _depth_batches([views[k] for k in grp], caster, get_num_threads()):
                 for j, D in zip(js, Ds):
                     k = grp[j]
                     W, H = views[k].camera.width, views[k].camera.height
