@@ -49,6 +49,7 @@ class TexturingResult:
     report: dict
     view_keys: list
     attributes: dict = field(default_factory=dict)
+    images: dict = field(default_factory=dict)   # view key -> (H, W) °C the projection used
 
 
 def _project(surface, views, images, caster, params):
@@ -251,7 +252,7 @@ def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: s
         "thermal3d:software": f"Thermal 3D {__version__}",
     }
     result = TexturingResult(atlas, surface, fusion, channels, report, [v.key for v in views],
-                             attrs)
+                             attrs, images={v.key: img for v, img in zip(views, images)})
     if exr_path:
         t = time.perf_counter()
         write_temperature_exr(exr_path, result, overwrite=overwrite)

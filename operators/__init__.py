@@ -1,8 +1,10 @@
 """Blender operators: thin glue between the scene and the engine in addon/."""
 
-from . import display, import_survey, inspect, probe, project, radiometry
+from . import (deliver, display, import_survey, inspect, probe, project, radiometry, rig,
+               validation)
 
-_modules = (import_survey, project, inspect, radiometry, probe, display)
+_modules = (import_survey, rig, project, inspect, validation, radiometry, probe, display,
+            deliver)
 
 
 def register():

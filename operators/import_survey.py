@@ -242,6 +242,8 @@ class TOPBAR_MT_thermal3d_import(bpy.types.Menu):
         layout.operator(THERMAL3D_OT_import_metashape.bl_idname,
                         text="Metashape Cameras (.xml)")
         layout.operator(THERMAL3D_OT_import_mesh.bl_idname, text="Survey Mesh")
+        layout.separator()
+        layout.operator("thermal3d.derive_rig_cameras", text="Thermal Cameras from Rig (.json)")
 
 
 def menu_import(self, context):

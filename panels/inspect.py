@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import bpy
 from bpy.props import CollectionProperty, FloatProperty, IntProperty, StringProperty
 
@@ -28,6 +30,23 @@ class THERMAL3D_UL_regions(bpy.types.UIList):
         row.label(text=f"{item.area_m2:.2f} m²")
 
 
+def _num(v, f=".2f", sign=False):
+    if v is None:
+        return "n/a"
+    return format(v, ("+" if sign else "") + f)
+
+
+def _draw_validation(box, v) -> None:
+    """Bias, RMSE and R² of the last validation report of the object."""
+    sm = v.get("summary", {})
+    box.label(text=f"Validation ({v.get('texture', '')} texture): {sm.get('ok', 0)} of "
+                   f"{sm.get('points', 0)} points complete", icon="CHECKMARK")
+    for pair, s in v.get("stats", {}).items():
+        box.label(text=f"{pair}: bias {_num(s.get('bias'), sign=True)}, RMSE "
+                       f"{_num(s.get('rmse'))} °C, R² {_num(s.get('r2'), '.3f')} "
+                       f"(n {s.get('n', 0)})")
+
+
 class THERMAL3D_PT_inspect(bpy.types.Panel):
     bl_idname = "THERMAL3D_PT_inspect"
     bl_label = "Inspect"
@@ -49,6 +68,10 @@ class THERMAL3D_PT_inspect(bpy.types.Panel):
         col.operator("thermal3d.roi_add", text="", icon="ADD")
         col.operator("thermal3d.roi_remove", text="", icon="REMOVE")
         layout.operator("thermal3d.roi_export", icon="EXPORT")
+        layout.operator("thermal3d.validation_report", icon="CHECKMARK")
+        obj = context.active_object
+        if obj is not None and "thermal3d_validation" in obj:
+            _draw_validation(layout.box(), json.loads(obj["thermal3d_validation"]))
         if sc.thermal3d_regions and 0 <= sc.thermal3d_regions_index < len(sc.thermal3d_regions):
             r = sc.thermal3d_regions[sc.thermal3d_regions_index]
             box = layout.box()

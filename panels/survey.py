@@ -1,8 +1,14 @@
 """Thermal > Survey panel: import, the surveys in the scene, the camera to look through."""
 
+import json
+
 import bpy
 
 from ..operators import survey_scene
+
+
+def _norm(v) -> float:
+    return sum(float(x) ** 2 for x in v) ** 0.5
 
 
 class THERMAL3D_PT_survey(bpy.types.Panel):
@@ -19,6 +25,8 @@ class THERMAL3D_PT_survey(bpy.types.Panel):
         col.operator("thermal3d.import_bundler", text="Import Bundler", icon="IMPORT")
         col.operator("thermal3d.import_metashape", text="Import Metashape", icon="IMPORT")
         col.operator("thermal3d.import_mesh", text="Import Mesh", icon="MESH_DATA")
+        col.operator("thermal3d.derive_rig_cameras", text="Thermal Cameras from Rig",
+                     icon="CON_CHILDOF")
         surveys = [c for c in bpy.data.collections if survey_scene.SURVEY_PROP in c]
         if not surveys:
             layout.label(text="No survey in this file yet.", icon="INFO")
@@ -27,6 +35,12 @@ class THERMAL3D_PT_survey(bpy.types.Panel):
             box = layout.box()
             box.label(text=c.name, icon="OUTLINER_COLLECTION")
             box.label(text=f"{meta.get('views', 0)} cameras · {meta.get('format', '')}")
+            if "thermal3d_rig" in c:
+                rig = json.loads(c["thermal3d_rig"])
+                box.label(text=f"rig: {rig['n_pairs']} pairs, lever "
+                               f"{_norm(rig['lever_arm_m']) * 1000:.0f} mm; unpaired "
+                               f"{len(rig['unpaired_visible'])} visible, "
+                               f"{len(rig['unpaired_thermal'])} thermal", icon="CON_CHILDOF")
             if "markers_rms_px" in meta:
                 box.label(text=f"markers: {meta['markers_rms_px']:.2f} px RMS "
                                f"({meta['markers_count']} measurements)", icon="EMPTY_AXIS")

@@ -7,12 +7,18 @@
 bundle.out (with --image-list, else list.txt beside it). Errors are printed as one message
 naming the file and the fix, with exit status 2; nothing existing is overwritten unless
 --overwrite is given. Progress goes to stderr.
+
+With --rig RIG.json (or --estimate-rig OUT.json --thermal-cameras FILE) --cameras is the
+VISIBLE network of a tandem rig: thermal cameras are derived from it for the thermal TIFFs in
+--images (paired by name or capture time; addon/tandem.py, addon/rig.py). --control with a
+T_obs column (or --observations) adds the radiometric validation report (validation.*).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib.util
+import math
 import os
 import sys
 import time
@@ -93,7 +99,40 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--overwrite", action="store_true",
                     help="replace existing outputs in --out")
     ap.add_argument("--control", help="control points CSV (id, x, y, z[, accuracy, T_obs]): "
-                                      "marker residuals into report.json")
+                                      "marker residuals into report.json; with T_obs (or "
+                                      "--observations) the radiometric validation report")
+    r = ap.add_argument_group("tandem thermal/visible rig (--cameras is then the VISIBLE "
+                              "network)")
+    r.add_argument("--rig", metavar="RIG.json",
+                   help="rig file (lever arm, boresight, thermal intrinsics): thermal cameras "
+                        "derived from the visible cameras, paired with the TIFFs in --images")
+    r.add_argument("--estimate-rig", metavar="OUT.json",
+                   help="estimate the rig offset from --thermal-cameras, write it to OUT.json "
+                        "and derive the thermal cameras with it")
+    r.add_argument("--thermal-cameras", metavar="FILE",
+                   help="a second network (COLMAP, bundle.out, Metashape XML) in the same "
+                        "frame with thermal poses for some pairs (for --estimate-rig)")
+    r.add_argument("--pair", choices=["name", "time"],
+                   help="pair visible and thermal images by name (default) or capture time")
+    r.add_argument("--times", metavar="CSV",
+                   help="capture times (name,time rows; seconds or date-times) for --pair "
+                        "time (default: the images' EXIF)")
+    r.add_argument("--visible-images", metavar="DIR",
+                   help="folder of the visible images (EXIF times for --pair time; Bundler "
+                        "image sizes)")
+    r.add_argument("--max-dt", type=float, metavar="S",
+                   help="largest capture-time difference of a pair, seconds (default 0.5)")
+    r.add_argument("--time-offset", type=float, metavar="S",
+                   help="thermal clock minus visible clock, seconds (default 0)")
+    r.add_argument("--rig-scale", type=float, metavar="S",
+                   help="world units per metre of the visible network (default 1)")
+    v = ap.add_argument_group("radiometric validation (with --control and a projection)")
+    v.add_argument("--observations", metavar="CSV",
+                   help="T_obs by control point id (id, T_obs (degC)[, ...]), merged with "
+                        "--control: DIR/validation.json/.csv/.png/.html")
+    v.add_argument("--max-control-distance", type=float, default=0.05, metavar="M",
+                   help="largest distance of a control point from the mesh, metres "
+                        "(default 0.05; farther: 'off mesh')")
     t = ap.add_argument_group("thermal projection (runs when --images holds radiometric TIFFs)")
     t.add_argument("--no-project", action="store_true",
                    help="only import: no temperature.exr / model.glb / report.json")
@@ -168,6 +207,7 @@ def run(args) -> int:
     import bpy
 
     survey_scene = import_module(ext.__name__ + ".operators.survey_scene")
+    validation_job = import_module(ext.__name__ + ".addon.validation_job")
     t0 = time.perf_counter()
     out = os.path.abspath(args.out)
     blend = os.path.join(out, "model.blend")
@@ -175,6 +215,21 @@ def run(args) -> int:
     outputs = [blend] + ([os.path.join(out, n) for n in ("temperature.exr", "model.glb",
                                                          "report.json")] if project else [])
     try:
+        _check_rig_args(args, SurveyError)
+        points = validation_job.load_points(args.control, args.observations)
+        validating = validation_job.has_observations(points)
+        if validating and not project:
+            if args.observations:
+                raise SurveyError("the validation report needs a projection.",
+                                  args.observations,
+                                  hint="Give --images with the radiometric TIFFs (and leave "
+                                       "out --no-project).")
+            log("--control: the control points carry T_obs, but without a projection "
+                "(--images with radiometric TIFFs) there is no validation report")
+        if validating and project:
+            outputs += [os.path.join(out, n) for n in validation_job.FILES]
+        if args.estimate_rig:
+            outputs.append(os.path.abspath(args.estimate_rig))
         for path in outputs:
             if os.path.exists(path) and not args.overwrite:
                 raise SurveyError("the output already exists.", path,
@@ -182,17 +237,13 @@ def run(args) -> int:
         if (args.scale is None) != (args.offset is None):
             raise SurveyError("--scale and --offset go together (degC = raw * scale + offset).",
                               hint="Give both, or --units.")
+        if args.images and not os.path.isdir(args.images):
+            raise SurveyError("the image folder does not exist.", args.images,
+                              hint="Give the folder that holds the survey's images.")
         cams = os.path.abspath(args.cameras)
-        if cams.lower().endswith(".xml"):
-            metashape = import_module(ext.__name__ + ".addon.metashape")
-            network = metashape.read_metashape(cams)
-        elif cams.lower().endswith(".out"):
-            bundler = import_module(ext.__name__ + ".addon.bundler")
-            network = bundler.read_bundler(cams, list_path=args.image_list,
-                                           image_dir=args.images, image_size=args.image_size)
-        else:
-            colmap = import_module(ext.__name__ + ".addon.colmap")
-            network = colmap.read_colmap(cams, with_points=not args.no_points)
+        rigged = bool(args.rig or args.estimate_rig)
+        network = _read_network(ext, cams, args, args.visible_images if rigged else args.images,
+                                with_points=not args.no_points)
         log(f"read {len(network.views)} cameras, {len(network.points)} points from "
             f"{network.source} ({time.perf_counter() - t0:.1f} s)")
         markers_report = _markers(ext, cams, args.control, network)
@@ -201,9 +252,9 @@ def run(args) -> int:
                 f"{markers_report['count']} image measurements")
         for m in network.messages:
             log(m)
-        if args.images and not os.path.isdir(args.images):
-            raise SurveyError("the image folder does not exist.", args.images,
-                              hint="Give the folder that holds the survey's images.")
+        rig_report, pending_rig = None, None
+        if rigged:
+            network, rig_report, pending_rig = _rig(ext, args, network)
         # An empty factory scene that keeps preferences (and so an installed extension).
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
         scene = bpy.context.scene
@@ -215,14 +266,25 @@ def run(args) -> int:
             for c in list(o.users_collection):
                 c.objects.unlink(o)
             coll.objects.link(o)
+        if rig_report:
+            import json
+
+            coll["thermal3d_rig"] = json.dumps(rig_report)   # shown in Thermal > Survey
         log(f"scene built ({time.perf_counter() - t0:.1f} s)")
         os.makedirs(out, exist_ok=True)
+        extra_report = {k: v for k, v in (("markers", markers_report), ("rig", rig_report))
+                        if v}
         if project:
-            _project(ext, args, network, objs, coll, out, markers_report)
-        elif markers_report:
+            _project(ext, args, network, objs, coll, out, extra_report,
+                     points if validating else None)
+        elif extra_report:
             import_module(ext.__name__ + ".addon.inspection").write_json(
-                os.path.join(out, "report.json"), {"markers": markers_report},
-                overwrite=args.overwrite)
+                os.path.join(out, "report.json"), extra_report, overwrite=args.overwrite)
+        if pending_rig is not None:
+            path, rig = pending_rig
+            import_module(ext.__name__ + ".addon.rig").write_rig(path, rig.offset,
+                                                                 rig.thermal_camera)
+            log(f"wrote the estimated rig offset to {path}")
         tmp = os.path.join(out, ".model.blend.tmp.blend")
         bpy.ops.wm.save_as_mainfile(filepath=tmp, compress=True, copy=True)
         os.replace(tmp, blend)
@@ -236,6 +298,108 @@ def run(args) -> int:
               "may write there.", file=sys.stderr)
         return EXIT_BAD_INPUT
     return 0
+
+
+def _read_network(ext, path, args, image_dir, with_points=True):
+    """A camera network from a COLMAP model, a Bundler bundle.out or a Metashape XML."""
+    from importlib import import_module
+
+    if path.lower().endswith(".xml"):
+        return import_module(ext.__name__ + ".addon.metashape").read_metashape(path)
+    if path.lower().endswith(".out"):
+        return import_module(ext.__name__ + ".addon.bundler").read_bundler(
+            path, list_path=args.image_list, image_dir=image_dir, image_size=args.image_size)
+    return import_module(ext.__name__ + ".addon.colmap").read_colmap(path,
+                                                                     with_points=with_points)
+
+
+RIG_DEFAULTS = {"pair": "name", "max_dt": 0.5, "time_offset": 0.0, "rig_scale": 1.0}
+
+
+def _check_rig_args(args, SurveyError) -> None:
+    """Rig options that go together; fills in their defaults."""
+    rigged = args.rig or args.estimate_rig
+    if args.rig and args.estimate_rig:
+        raise SurveyError("--rig and --estimate-rig were both given.", args.rig,
+                          hint="Give --rig RIG.json to use a known offset, or --estimate-rig "
+                               "OUT.json with --thermal-cameras to compute one.")
+    if args.estimate_rig and not args.thermal_cameras:
+        raise SurveyError("--estimate-rig needs --thermal-cameras FILE.", args.estimate_rig,
+                          hint="Give a network (COLMAP, bundle.out, Metashape XML) with the "
+                               "thermal poses of some pairs, in the frame of --cameras.")
+    if args.thermal_cameras and not args.estimate_rig:
+        raise SurveyError("--thermal-cameras is only used to estimate a rig offset.",
+                          args.thermal_cameras,
+                          hint="Add --estimate-rig OUT.json, or leave --thermal-cameras out.")
+    if args.rig and not args.images:
+        raise SurveyError("--rig needs --images DIR with the thermal TIFFs.", args.rig,
+                          hint="Their names (or capture times) pair them with the visible "
+                               "cameras of --cameras.")
+    if not rigged:
+        given = [f"--{k.replace('_', '-')}" for k in (*RIG_DEFAULTS, "times", "visible_images")
+                 if getattr(args, k) is not None]
+        if given:
+            raise SurveyError(f"{', '.join(given)} only apply to a tandem rig.",
+                              hint="Add --rig RIG.json (or --estimate-rig OUT.json), or leave "
+                                   "them out.")
+    for k, v in RIG_DEFAULTS.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
+    if not (math.isfinite(args.rig_scale) and args.rig_scale > 0):
+        raise SurveyError(f"--rig-scale must be > 0 world units per metre, not "
+                          f"{args.rig_scale:g}.", hint="Give 1 for a survey in metres.")
+    if args.times and args.pair != "time":
+        raise SurveyError("--times is for pairing by capture time.", args.times,
+                          hint="Add --pair time, or leave --times out.")
+
+
+def _rig(ext, args, visible):
+    """(thermal network, report.json's "rig", (path, Rig) to write or None) from the visible
+    network and --rig, or --estimate-rig with --thermal-cameras."""
+    from importlib import import_module
+
+    tandem = import_module(ext.__name__ + ".addon.tandem")
+    rig_mod = import_module(ext.__name__ + ".addon.rig")
+    vis_names = [v.name for v in visible.views]
+    kw = dict(mode=args.pair, times_csv=args.times, visible_dir=args.visible_images,
+              thermal_dir=args.images, max_dt=args.max_dt, time_offset=args.time_offset)
+    estimation, pending = None, None
+    if args.estimate_rig:
+        tpath = os.path.abspath(args.thermal_cameras)
+        observed = _read_network(ext, tpath, args, args.images, with_points=False)
+        pairing = tandem.pair(vis_names, [v.name for v in observed.views], **kw,
+                              source=tpath)
+        rig, estimation = tandem.estimate(visible, observed, pairing, args.rig_scale)
+        rig.source = os.path.abspath(args.estimate_rig)
+        estimation = dict(estimation, thermal_cameras=tpath, n_pairs=len(pairing.pairs),
+                          unpaired_visible=pairing.unpaired_visible,
+                          unpaired_thermal=pairing.unpaired_thermal,
+                          pairing_messages=pairing.messages)
+        roll, pitch, yaw = rig.offset.boresight()
+        log(f"rig offset estimated from {estimation['n_used']} of {len(pairing.pairs)} pairs: "
+            f"lever arm {', '.join(f'{x:.4f}' for x in rig.offset.lever)} m, boresight roll "
+            f"{roll:.3f}, pitch {pitch:.3f}, yaw {yaw:.3f} deg; residuals "
+            f"{estimation['rms_rotation_deg']:.3f} deg, {estimation['rms_position_m']:.4f} m "
+            f"RMS; rejected: {', '.join(estimation['rejected']) or 'none'}")
+        pending = (rig.source, rig)
+    else:
+        rig = rig_mod.read_rig(os.path.abspath(args.rig))
+    if args.images:
+        pairing = tandem.pair(vis_names, tandem.thermal_image_names(args.images), **kw)
+    thermal = tandem.derive(visible, rig, pairing, args.rig_scale)
+    times = None
+    if args.pair == "time":
+        times = os.path.abspath(args.times) if args.times else "exif"
+    report = tandem.rig_report(rig, pairing, thermal, args.rig_scale, args.pair, times,
+                               args.max_dt, args.time_offset)
+    report["estimated"] = estimation is not None
+    if estimation is not None:
+        report["estimation"] = estimation
+    log(f"rig: {report['n_pairs']} thermal cameras from {rig.source}; unpaired: "
+        f"{len(pairing.unpaired_visible)} visible, {len(pairing.unpaired_thermal)} thermal")
+    for m in report["messages"]:
+        log(m)
+    return thermal, report, pending
 
 
 def bpy_scene():
@@ -270,9 +434,11 @@ def _markers(ext, cams, control, network):
             "control": control}
 
 
-def _project(ext, args, network, objs, coll, out, markers_report=None) -> None:
+def _project(ext, args, network, objs, coll, out, extra_report=None, points=None) -> None:
     """Project the radiometric images: temperature.exr, model.glb, report.json, and the
-    textured object in the scene (saved with model.blend afterwards)."""
+    textured object in the scene (saved with model.blend afterwards). ``extra_report``
+    (markers, rig) goes into report.json; with control ``points`` carrying T_obs, the
+    validation report (validation.*) too."""
     import json
     from importlib import import_module
 
@@ -401,8 +567,10 @@ def _project(ext, args, network, objs, coll, out, markers_report=None) -> None:
                          "range_C": [vmin, vmax], "range_mode": mode}
     report["display_range_C"] = [vmin, vmax]
     report["radiometric_correction"] = correction
-    if markers_report:
-        report["markers"] = markers_report
+    report.update(extra_report or {})
+    if points is not None:
+        report["validation"] = _validation(ext, args, network, points, result, V, F, out,
+                                           extra.get("T_corrected"), correction)
     if rois:
         stats = inspection.compute_rois(rois, result.atlas, result.surface, T_show, mats,
                                         args.roi)
@@ -418,6 +586,48 @@ def _project(ext, args, network, objs, coll, out, markers_report=None) -> None:
     cov = report["coverage"]
     log(f"coverage {cov['fraction'] * 100:.1f} % of {cov['texels']} texels, "
         f"{cov['temperature_min_C']:.2f} .. {cov['temperature_max_C']:.2f} degC")
+
+
+def _validation(ext, args, network, points, result, V, F, out, corrected, correction):
+    """validation.json/.csv/.png/.html in ``out`` and report.json's "validation": T_2D from
+    the degC images the projection used, T_3D from the texture T (apparent temperature);
+    with an emissivity correction, the corrected texture is validated too."""
+    from importlib import import_module
+
+    validation = import_module(ext.__name__ + ".addon.validation")
+    validation_job = import_module(ext.__name__ + ".addon.validation_job")
+    t = time.perf_counter()
+    params = validation.ValidationParams(max_mesh_distance=args.max_control_distance,
+                                         max_angle=args.max_angle)
+    parameters = {
+        "T_3D texture": "T: the apparent temperature as projected (temperature.exr channel "
+                        "T), no emissivity correction",
+        "T_2D images": "the degC images the projection used (units, valid range and masks "
+                       "applied): apparent temperatures",
+        "fusion": result.report["fusion"]["mode"], "max_angle_deg": args.max_angle,
+        "cameras": os.path.abspath(args.cameras),
+        "rig": os.path.abspath(args.rig or args.estimate_rig) if (args.rig or
+                                                                  args.estimate_rig) else None,
+        "images": os.path.abspath(args.images), "control": os.path.abspath(args.control),
+        "observations": os.path.abspath(args.observations) if args.observations else None,
+        "radiometric_correction": correction,
+    }
+    entry = validation_job.run(points, network, result.images, V, F, result.atlas,
+                               result.channels["T"], out, parameters, overwrite=args.overwrite,
+                               params=params, texture_name="T (apparent temperature)",
+                               corrected_texture=corrected,
+                               corrected_name="T_corrected (emissivity-corrected)")
+    result.report["timings_s"]["validation"] = time.perf_counter() - t
+    st = entry["statistics"]
+    line = "; ".join(f"{k}: n {s['n']}, bias {_num(s['bias'])}, RMSE {_num(s['rmse'])} degC"
+                     for k, s in st.items())
+    log(f"validation: {entry['summary']['ok']} of {entry['summary']['points']} control "
+        f"points complete; {line}; wrote {entry['files']['html']}")
+    return entry
+
+
+def _num(v):
+    return "n/a" if v is None else f"{v:.3f}"
 
 
 def main(argv=None) -> int:

@@ -92,3 +92,108 @@ def moved_box():
     a = 0.3
     Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
     return V @ Rz.T + np.array([3.0, -2.0, 0.5]), F
+
+
+# --------------------------------------------------------------------------- tandem rig
+
+TANDEM_LEVER = (0.25, -0.10, 0.05)            # metres, visible camera frame
+TANDEM_BORESIGHT = (1.0, -2.0, 3.0)           # roll, pitch, yaw in degrees
+
+
+def _axis_rotation(axis: int, deg: float) -> np.ndarray:
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    if axis == 0:
+        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    if axis == 1:
+        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def boresight_R_tv(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R_tv from boresight angles as addon/rig.py documents them: R_vt = Ry(yaw) Rx(pitch)
+    Rz(roll), written out here independently of addon.rig."""
+    return (_axis_rotation(1, yaw) @ _axis_rotation(0, pitch) @ _axis_rotation(2, roll)).T
+
+
+def rig_thermal_views(visible_views, names, camera, R_tv, lever, scale: float = 1.0):
+    """Thermal views of a rig composed from 4x4 camera-to-world matrices (thermal camera ->
+    visible camera -> world), not through addon.rig."""
+    out = []
+    for v, name in zip(visible_views, names):
+        T_vt = np.eye(4)
+        T_vt[:3, :3] = R_tv.T
+        T_vt[:3, 3] = scale * np.asarray(lever, dtype=np.float64)
+        M = v.cam_to_world() @ T_vt
+        R = M[:3, :3].T
+        out.append(View(name, camera, R, -R @ M[:3, 3], image_id=len(out) + 1, camera_id=1))
+    return out
+
+
+def dji_name(i: int, role: str, ext: str) -> str:
+    """DJI M30T / H20T style names, one capture per 3 s: DJI_20240315101500_0001_W.JPG."""
+    sec = 15 * 60 + 3 * i
+    return f"DJI_202403151{sec // 3600:01d}{sec // 60 % 60:02d}{sec % 60:02d}_{i + 1:04d}_" \
+           f"{role}.{ext}"
+
+
+def write_tandem_survey(out_dir: str, n_views: int = 12, width: int = 192, height: int = 160,
+                        supersample: int = 2, seed: int = 1, drop=(4,)) -> dict:
+    """A synthetic tandem (visible + thermal) survey with a known rig offset.
+
+    The visible network (COLMAP, OPENCV 1280 x 1024, names DJI_..._W.JPG) has the poses of
+    addon.synthetic_thermal.survey_network; each thermal camera (OPENCV width x height) sits
+    at the rig offset TANDEM_LEVER / TANDEM_BORESIGHT from its visible partner, and the
+    thermal images (uint16 centikelvin TIFFs, DJI_..._T.tiff) are rendered from those true
+    thermal poses. The thermal images of the views in ``drop`` are left out (unpaired
+    visible images) and one extra thermal TIFF (capture 99) has no visible partner.
+    Writes mesh.ply, visible/sparse/0, thermal/*.tiff, rig.json; returns their paths with
+    'scene', 'visible' (network), 'thermal_views' (truth, all views), 'pairs' (visible,
+    thermal name) of the images present, 'camera' (thermal), 'R_tv', 'lever'.
+    """
+    import tifffile
+
+    from addon.synthetic_thermal import (make_scene, render, survey_network, thermal_camera,
+                                         to_centikelvin)
+
+    scene = make_scene(seed, ground=False)
+    th_cam = thermal_camera("opencv", width, height)
+    base = survey_network(th_cam, scene, n_views, seed)
+    vis_cam = CameraModel("OPENCV", 1280, 1024,
+                          np.array([1100.0, 1102.0, 641.5, 510.2, -0.05, 0.01, 1e-4, -1e-4]))
+    vis_views = [View(dji_name(i, "W", "JPG"), vis_cam, v.R, v.t, image_id=i + 1,
+                      camera_id=1) for i, v in enumerate(base.views)]
+    pts = synthetic.surface_points(scene.vertices, scene.faces, 300, seed=seed)
+    visible = CameraNetwork(vis_views, pts, np.full((300, 3), 128, np.uint8),
+                            format="synthetic")
+    R_tv = boresight_R_tv(*TANDEM_BORESIGHT)
+    th_names = [dji_name(i, "T", "tiff") for i in range(n_views)]
+    th_views = rig_thermal_views(vis_views, th_names, th_cam, R_tv, TANDEM_LEVER)
+    images = render(scene, CameraNetwork(th_views), supersample=supersample)
+    paths = {"mesh": os.path.join(out_dir, "mesh.ply"),
+             "visible": os.path.join(out_dir, "visible", "sparse", "0"),
+             "thermal": os.path.join(out_dir, "thermal"),
+             "rig": os.path.join(out_dir, "rig.json")}
+    os.makedirs(paths["thermal"], exist_ok=True)
+    synthetic.write_ply(paths["mesh"], scene.vertices, scene.faces)
+    synthetic.write_colmap(visible, paths["visible"])
+    pairs = []
+    for i, (v, name, img) in enumerate(zip(vis_views, th_names, images)):
+        if i in drop:
+            continue
+        tifffile.imwrite(os.path.join(paths["thermal"], name), to_centikelvin(img))
+        pairs.append((v.name, name))
+    extra = dji_name(98, "T", "tiff")
+    tifffile.imwrite(os.path.join(paths["thermal"], extra), to_centikelvin(images[0]))
+    roll, pitch, yaw = TANDEM_BORESIGHT
+    rig = {"lever_arm_m": list(TANDEM_LEVER),
+           "boresight_deg": {"roll": roll, "pitch": pitch, "yaw": yaw},
+           "thermal_camera": {"model": th_cam.model, "width": th_cam.width,
+                              "height": th_cam.height,
+                              "params": [float(p) for p in th_cam.params]}}
+    with open(paths["rig"], "w", encoding="utf-8") as f:
+        json.dump(rig, f, indent=2)
+    paths.update(scene=scene, visible_network=visible, thermal_views=th_views, pairs=pairs,
+                 images=images, camera=th_cam, R_tv=R_tv, lever=np.array(TANDEM_LEVER),
+                 dropped=[vis_views[i].name for i in drop], extra_thermal=extra,
+                 rig_data=rig)
+    return paths
