@@ -186,6 +186,28 @@ def parser() -> argparse.ArgumentParser:
     d.add_argument("--view-angle-correction", action="store_true",
                    help="Fresnel emissivity at each texel's view angle")
     d.add_argument("--roi", help="JSON regions of interest -> rois.csv, rois.json")
+    o = ap.add_argument_group("deliverables (with a projection)")
+    o.add_argument("--viewer", action="store_true",
+                   help="viewer.html: self-contained browser viewer of model.glb (°C readout)")
+    o.add_argument("--ortho", action="store_true",
+                   help="ortho.tif (float32 degC, NaN = no data) + ortho.png (scale bar, "
+                        "legend): orthophoto of a facade plane")
+    o.add_argument("--ortho-pixel", type=float, default=10.0, metavar="MM",
+                   help="orthophoto pixel size in millimetres (default 10)")
+    o.add_argument("--ortho-plane", type=float, nargs=6, metavar=("X", "Y", "Z", "NX", "NY",
+                                                                   "NZ"),
+                   help="the plane: a point and the normal toward the viewer (default: fitted "
+                        "to the faces of --ortho-material, or to the whole mesh)")
+    o.add_argument("--ortho-material", metavar="NAME",
+                   help="fit the plane to the faces with this mesh material")
+    o.add_argument("--ortho-depth", type=float, default=0.5, metavar="M",
+                   help="only surface within this distance of the plane (default 0.5 m; 0 = "
+                        "all in front of it)")
+    o.add_argument("--points", nargs="?", const="", metavar="CLOUD.ply",
+                   help="points.ply: temperature, views, spread at the mesh's vertices, or at "
+                        "the points of CLOUD.ply")
+    o.add_argument("--points-max-distance", type=float, default=0.25, metavar="M",
+                   help="points of CLOUD.ply farther from the mesh get no value (default 0.25)")
     return ap
 
 
@@ -489,7 +511,10 @@ def _project(ext, args, network, objs, coll, out, extra_report=None, points=None
     rois = inspection.load_rois(args.roi) if args.roi else None
     exr = os.path.join(out, "temperature.exr")
     names = ["temperature.exr", "model.glb", "report.json", "colourbar.png"] + \
-        (["rois.csv", "rois.json"] if rois else [])
+        (["rois.csv", "rois.json"] if rois else []) + \
+        (["viewer.html"] if args.viewer else []) + \
+        (["ortho.tif", "ortho.png"] if args.ortho else []) + \
+        (["points.ply"] if args.points is not None else [])
     for n in names:
         if os.path.exists(os.path.join(out, n)) and not args.overwrite:
             raise texturing.SurveyError("the output already exists.", os.path.join(out, n),
@@ -499,7 +524,8 @@ def _project(ext, args, network, objs, coll, out, extra_report=None, points=None
     fusion = result.fusion
     T_show = fusion.T
     extra, extra_attrs, correction = {}, {}, None
-    mats = thermal_scene.triangle_materials(objs) if (correcting or rois) else None
+    mats = thermal_scene.triangle_materials(objs) \
+        if (correcting or rois or args.ortho_material) else None
     if correcting:
         eps_face = inspection.face_emissivity(len(F), mats, material_map,
                                               args.emissivity if args.emissivity else 1.0)
@@ -558,8 +584,11 @@ def _project(ext, args, network, objs, coll, out, extra_report=None, points=None
     scene.thermal3d_display["reverse"] = bool(args.reverse_palette)
     thermal_scene.sync_display(scene, mat, vmin, vmax)
     glb = os.path.join(out, "model.glb")
-    thermal_scene.export_glb(obj, glb, color)
+    survey_date = _survey_date(ext, result)
+    thermal_scene.export_glb(obj, glb, color, survey_date=survey_date)
     log(f"wrote {glb}")
+    delivered = _deliverables(ext, args, result, V, F, mats, network, out, glb, name,
+                              show_img, vmin, vmax)
     colorbar.write_legend_png(os.path.join(out, "colourbar.png"), vmin, vmax, args.palette,
                               reverse=args.reverse_palette, overwrite=args.overwrite)
     report = dict(result.report)
@@ -580,12 +609,94 @@ def _project(ext, args, network, objs, coll, out, extra_report=None, points=None
                                 "correction": correction}, overwrite=args.overwrite)
         report["rois"] = [st.as_dict() for st in stats]
         log(f"wrote {len(stats)} regions to rois.csv")
+    report["survey_date"] = survey_date
     report["outputs"] = {"exr": exr, "glb": glb, "blend": os.path.join(out, "model.blend"),
                          "colourbar": os.path.join(out, "colourbar.png")}
+    for key, entry in delivered.items():
+        report["outputs"][key] = entry.pop("path")
+        report[key] = entry
     inspection.write_json(os.path.join(out, "report.json"), report, overwrite=args.overwrite)
     cov = report["coverage"]
     log(f"coverage {cov['fraction'] * 100:.1f} % of {cov['texels']} texels, "
         f"{cov['temperature_min_C']:.2f} .. {cov['temperature_max_C']:.2f} degC")
+
+
+def _survey_date(ext, result):
+    """ISO date-time of the earliest radiometric image (EXIF DateTimeOriginal), or None."""
+    from importlib import import_module
+
+    rig = import_module(ext.__name__ + ".addon.rig")
+    times = []
+    for entry in result.report["images"].values():
+        path = entry.get("file")
+        if path:
+            try:
+                times.append(rig.exif_time(path))
+            except Exception:     # no EXIF time in this file: the date stays unknown
+                continue
+    return min(times).isoformat() if times else None
+
+
+def _deliverables(ext, args, result, V, F, mats, network, out, glb, name, T_img, vmin, vmax):
+    """viewer.html, ortho.tif/.png, points.ply as asked; {key: report entry with "path"}."""
+    from importlib import import_module
+
+    import numpy as np
+
+    done = {}
+    channels = dict(result.channels, T=T_img)   # the shown (corrected, if any) temperatures
+    if args.viewer:
+        viewer = import_module(ext.__name__ + ".addon.viewer")
+        html = os.path.join(out, "viewer.html")
+        with open(glb, "rb") as f:
+            viewer.write_viewer(html, f.read(), {"title": f"{name} – Thermal 3D"},
+                                overwrite=args.overwrite)
+        log(f"wrote {html}")
+        done["viewer"] = {"path": html}
+    if args.ortho:
+        ortho = import_module(ext.__name__ + ".addon.orthophoto")
+        SurveyError = import_module(ext.__name__ + ".addon.errors").SurveyError
+        faces = None
+        if args.ortho_material:
+            faces = np.array([m == args.ortho_material for m in (mats or [])], bool)
+            if not faces.any():
+                raise SurveyError(f"no face has the material '{args.ortho_material}'.",
+                                  args.mesh, hint="Give one of the mesh's material names "
+                                  "(" + ", ".join(sorted(set(mats or []))[:10]) + ").")
+        if args.ortho_plane:
+            p = args.ortho_plane
+            plane = ortho.Plane.from_normal(np.array(p[:3]), np.array(p[3:]))
+        else:
+            plane = ortho.plane_from_faces(V, F, faces,
+                                           toward=np.array([v.center for v in network.views]))
+        o = ortho.orthophoto(V, F, result.atlas, channels, plane, args.ortho_pixel / 1000.0,
+                             max_depth=args.ortho_depth or None, faces=faces)
+        tif, png = os.path.join(out, "ortho.tif"), os.path.join(out, "ortho.png")
+        ortho.write_ortho_tiff(tif, o, overwrite=args.overwrite)
+        ortho.write_ortho_png(png, o, args.palette, vmin, vmax, overwrite=args.overwrite,
+                              reverse=args.reverse_palette, title=name)
+        ok = np.isfinite(o.T)
+        log(f"wrote {tif} ({o.T.shape[1]} x {o.T.shape[0]} px at {args.ortho_pixel:g} mm, "
+            f"{ok.mean() * 100:.1f} % with data) and {png}")
+        done["orthophoto"] = {"path": tif, "png": png, "pixel_mm": args.ortho_pixel,
+                              "width": int(o.T.shape[1]), "height": int(o.T.shape[0]),
+                              "coverage": float(ok.mean()), "plane": plane.as_dict(),
+                              "grid": o.geo_dict(),
+                              "temperature_min_C": float(o.T[ok].min()) if ok.any() else None,
+                              "temperature_max_C": float(o.T[ok].max()) if ok.any() else None}
+    if args.points is not None:
+        pc = import_module(ext.__name__ + ".addon.pointcloud")
+        pts = pc.read_ply(args.points)[0] if args.points else None
+        s = pc.sample_texture_at(V, F, result.atlas, channels, points=pts,
+                                 max_distance=args.points_max_distance if pts is not None
+                                 else None)
+        ply = os.path.join(out, "points.ply")
+        info = pc.write_ply(ply, s.xyz, s.fields(), overwrite=args.overwrite)
+        n_ok = int(np.isfinite(s.temperature).sum())
+        log(f"wrote {ply} ({info['points']} points, {n_ok} with a temperature)")
+        done["points"] = {"path": ply, "source": args.points or "mesh vertices",
+                          "points": int(info["points"]), "with_temperature": n_ok}
+    return done
 
 
 def _validation(ext, args, network, points, result, V, F, out, corrected, correction):

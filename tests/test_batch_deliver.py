@@ -1,0 +1,83 @@
+"""Batch deliverables (--viewer, --ortho, --points) against the synthetic survey's analytic
+temperature field."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+
+import numpy as np
+import pytest
+import tifffile
+
+from addon.pointcloud import read_ply, write_ply
+from addon.synthetic import surface_points
+from addon.synthetic_thermal import BUILDING_BOX, write_survey
+from conftest import python_script_cmd
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def job(tmp_path_factory):
+    base = tmp_path_factory.mktemp("batch_deliver")
+    paths = write_survey(str(base / "survey"), n_views=12, width=192, height=160,
+                         supersample=2, seed=1, ground=False)
+    scene = paths["scene"]
+    facade = np.flatnonzero(scene.side == 0)             # the -y wall
+    cloud = surface_points(scene.vertices, scene.faces[facade], 500, seed=2)
+    cloud[:, 1] -= 0.05                                  # 5 cm in front of it
+    write_ply(str(base / "cloud.ply"), cloud, {})
+    y0 = BUILDING_BOX[1][0]
+    out = base / "job"
+    cmd = python_script_cmd(
+        os.path.join(ROOT, "scripts", "thermal_batch.py"), "--cameras", paths["sparse"],
+        "--images", paths["colmap_celsius"], "--mesh", paths["mesh"], "--out", str(out),
+        "--viewer", "--ortho", "--ortho-pixel", "40", "--ortho-plane", "0", str(y0), "2",
+        "0", "-1", "0", "--ortho-depth", "0.3", "--points", str(base / "cloud.ply"))
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return paths, out, cloud, json.loads((out / "report.json").read_text()), cmd
+
+
+def test_orthophoto_matches_the_field(job):
+    paths, out, _, report, _ = job
+    scene = paths["scene"]
+    T = tifffile.imread(str(out / "ortho.tif"))
+    g = report["orthophoto"]["grid"]
+    assert report["orthophoto"]["pixel_mm"] == 40 and T.shape == (report["orthophoto"][
+        "height"], report["orthophoto"]["width"])
+    rows, cols = np.nonzero(np.isfinite(T))
+    assert len(rows) > 0.5 * T.size
+    P = (np.array(g["corner_world"]) + (cols[:, None] + 0.5) * g["col_step_world"]
+         + (rows[:, None] + 0.5) * g["row_step_world"])
+    err = np.abs(T[rows, cols] - scene.temperature(P))
+    # the field has sharp edges on this wall: only pixels next to them are off
+    assert np.median(err) < 0.05 and np.mean(err < 0.2) > 0.8, np.mean(err < 0.2)
+    assert (out / "ortho.png").stat().st_size > 1000
+    assert report["outputs"]["orthophoto"] == str(out / "ortho.tif")
+
+
+def test_point_cloud_at_given_points(job):
+    paths, out, cloud, report, _ = job
+    xyz, props, _ = read_ply(str(out / "points.ply"))
+    assert np.allclose(xyz, cloud, atol=1e-5)
+    assert np.allclose(props["distance"], 0.05, atol=1e-4)
+    ok = np.isfinite(props["temperature"])
+    assert ok.mean() > 0.9 and report["points"]["with_temperature"] == int(ok.sum())
+    on_wall = xyz[ok].astype(np.float64) + [0, 0.05, 0]
+    err = np.abs(props["temperature"][ok] - paths["scene"].temperature(on_wall))
+    assert np.median(err) < 0.1
+
+
+def test_viewer_and_survey_date(job):
+    _, out, _, report, cmd = job
+    assert (out / "viewer.html").stat().st_size > 500_000
+    assert report["outputs"]["viewer"] == str(out / "viewer.html")
+    assert report["survey_date"] is None       # the synthetic TIFFs carry no EXIF time
+    # a second run refuses before writing anything
+    before = (out / "ortho.tif").read_bytes()
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 2 and "already exists" in r.stderr
+    assert (out / "ortho.tif").read_bytes() == before
