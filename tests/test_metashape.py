@@ -203,3 +203,82 @@ def test_real_dunr_calibration_file():
     net = read_metashape(os.path.join(DUNR, "DUNR-ImgCoords-TIR.xml"),
                          calibrations={0: cal})
     assert net.views[0].camera == cam
+
+
+def _metashape_project(xml_path, gcp):
+    """Independent of addon.metashape: the marker projections by Agisoft's frame-camera model
+    (Metashape user manual, appendix "Camera models") from the XML's own numbers.
+
+    chunk point X_c = R^T (X - T) / s (component transform: rotation R, translation T,
+    scale s); camera point = inverse(camera transform) X_c; x = X/Z, y = Y/Z, r² = x² + y²;
+    x' = x (1 + K1 r² + K2 r⁴ + K3 r⁶ + K4 r⁸) + (P1 (r² + 2x²) + 2 P2 x y) (1 + P3 r² + P4 r⁴)
+    y' = y (1 + K1 r² + ...) + (P2 (r² + 2y²) + 2 P1 x y) (1 + P3 r² + P4 r⁴)
+    u = w/2 + cx + x' f + x' B1 + y' B2,  v = h/2 + cy + y' f   (pixels, origin at the
+    image's top-left corner). Returns {(marker label, camera label): (u, v, measured u, v)}."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(xml_path).getroot()
+    chunk = root.find("chunk")
+    sensors = {}
+    for s in chunk.find("sensors"):
+        cal = s.find("calibration")
+        res = cal.find("resolution")
+        get = (lambda k: float(cal.findtext(k)) if cal.find(k) is not None else 0.0)
+        sensors[s.get("id")] = dict(
+            w=float(res.get("width")), h=float(res.get("height")),
+            **{k: get(k) for k in ("f", "cx", "cy", "k1", "k2", "k3", "k4", "p1", "p2", "p3",
+                                   "p4", "b1", "b2")})
+    comp = chunk.find("components").find("component").find("transform")
+    R = np.array(comp.findtext("rotation").split(), float).reshape(3, 3)
+    T = np.array(comp.findtext("translation").split(), float)
+    s = float(comp.findtext("scale"))
+    cams = {}
+    for c in chunk.find("cameras"):
+        tr = c.find("transform")
+        if tr is None or not tr.text:
+            continue
+        cams[c.get("id")] = (c.get("label"), c.get("sensor_id"),
+                             np.linalg.inv(np.array(tr.text.split(), float).reshape(4, 4)))
+    labels = {m.get("id"): m.get("label") for m in chunk.find("markers")}
+    out = {}
+    for m in chunk.find("frames").find("frame").find("markers"):
+        label = labels[m.get("marker_id")]
+        Xc = R.T @ (np.asarray(gcp[label]) - T) / s
+        for loc in m.findall("location"):
+            if loc.get("camera_id") not in cams:
+                continue
+            name, sid, inv = cams[loc.get("camera_id")]
+            k = sensors[sid]
+            P = inv @ np.append(Xc, 1.0)
+            x, y = P[0] / P[2], P[1] / P[2]
+            r2 = x * x + y * y
+            rad = 1 + k["k1"] * r2 + k["k2"] * r2 ** 2 + k["k3"] * r2 ** 3 + k["k4"] * r2 ** 4
+            tan = 1 + k["p3"] * r2 + k["p4"] * r2 ** 2
+            xd = x * rad + (k["p1"] * (r2 + 2 * x * x) + 2 * k["p2"] * x * y) * tan
+            yd = y * rad + (k["p2"] * (r2 + 2 * y * y) + 2 * k["p1"] * x * y) * tan
+            u = k["w"] * 0.5 + k["cx"] + xd * k["f"] + xd * k["b1"] + yd * k["b2"]
+            v = k["h"] * 0.5 + k["cy"] + yd * k["f"]
+            out[(label, name)] = (u, v, float(loc.get("x")), float(loc.get("y")))
+    return out
+
+
+def test_real_dunr_marker_residuals_equal_metashape_model():
+    """The residuals the import reports (through our camera network and lens model) are the
+    ones Metashape's own camera model gives with the XML's calibration and transforms."""
+    _need_dunr()
+    path = os.path.join(DUNR, "DUNR-ImgCoords-TIR.xml")
+    with open(os.path.join(DUNR, "DUNR-GeomControl.csv")) as fh:
+        gcp = {r["Point ID"]: [float(r["Easting (X)(m)"]), float(r["Northing (Y)(m)"]),
+                               float(r["Height (Z)(m)"])] for r in csv.DictReader(fh)}
+    ref = _metashape_project(path, gcp)
+    assert len(ref) == 60
+    res = marker_residuals(read_metashape(path), read_markers(path), gcp)
+    got = {}
+    for label, m in res["markers"].items():
+        for name, r in zip(m["views"], m["residuals"]):
+            got[(label, os.path.splitext(name)[0])] = r
+    assert len(got) == len(ref)
+    for key, (u, v, mu, mv) in ref.items():
+        np.testing.assert_allclose(got[key], [u - mu, v - mv], atol=1e-6, err_msg=str(key))
+    sq = [(u - mu) ** 2 + (v - mv) ** 2 for u, v, mu, mv in ref.values()]
+    assert res["rms_px"] == pytest.approx(np.sqrt(np.mean(sq)), abs=1e-9)
