@@ -91,6 +91,7 @@ class Fusion:
     distance: np.ndarray   # metres from the best view's camera centre
     stats: list[ViewStats]
     g_ref: float
+    timings: dict = field(default_factory=dict)   # seconds: depth maps, sampling and fusion
 
 
 # --------------------------------------------------------------------------- per view maps
@@ -311,6 +312,9 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
     med = np.full(K if want_median else 1, np.nan)
     counts = np.zeros((nv, N_COUNTERS), np.int64)
     stats = [ViewStats() for _ in views]
+    import time
+
+    t_maps = t_kernel = 0.0
 
     if K and nv:
         order, start, count, fc, fr, fn = _face_groups(surface)
@@ -341,6 +345,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
             img = np.empty(P, np.float32)
             dep = np.empty(P, np.float32)
             edg = np.empty(P, np.float32)
+            t = time.perf_counter()
             for js, Ds in _depth_batches([views[k] for k in grp], caster, get_num_threads()):
                 for j, D in zip(js, Ds):
                     k = grp[j]
@@ -350,7 +355,10 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                     dep[s] = D.reshape(-1)
                     edg[s] = edge_distance(depth_edges(D, params.depth_edge_rel)).reshape(-1)
                     done += 1
+                t_maps += time.perf_counter() - t
                 yield done, total
+                t = time.perf_counter()
+            t = time.perf_counter()
             for c0 in range(0, len(start), FACE_CHUNK):
                 sl = slice(c0, c0 + FACE_CHUNK)
                 cnt = np.zeros((n_blocks, len(grp), N_COUNTERS), np.int64)
@@ -365,7 +373,9 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                            med, cnt)
                 counts[grp] += cnt.sum(axis=0)
                 done += 1
+                t_kernel += time.perf_counter() - t
                 yield done, total
+                t = time.perf_counter()
             del img, dep, edg
     else:
         for k in range(nv):
@@ -393,4 +403,6 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
     return Fusion(T=T_out.astype(np.float32), n=n.astype(np.float32),
                   std=std.astype(np.float32), best=best_view.astype(np.float32),
                   angle=best[:, 2].astype(np.float32), gsd=best[:, 3].astype(np.float32),
-                  distance=best[:, 4].astype(np.float32), stats=stats, g_ref=g_ref)
+                  distance=best[:, 4].astype(np.float32), stats=stats, g_ref=g_ref,
+                  timings={"visibility (depth maps)": t_maps,
+                           "sampling and fusion": t_kernel})

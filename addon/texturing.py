@@ -177,6 +177,8 @@ def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: s
     t = time.perf_counter()
     fusion = yield from _project(surface, views, images, caster, opt.params)
     timings["projection and fusion"] = time.perf_counter() - t
+    for k, v in fusion.timings.items():      # its parts
+        timings["projection: " + k] = v
     log(f"projected {len(views)} views ({timings['projection and fusion']:.1f} s)")
 
     # --- channels, gutter
