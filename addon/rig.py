@@ -598,18 +598,30 @@ def _find(network: CameraNetwork, name: str) -> View | None:
         return None
 
 
-def derive_thermal_network(visible_network: CameraNetwork, pairs, offset: RigOffset,
-                           thermal_camera: CameraModel, scale: float = 1.0) -> CameraNetwork:
+def derive_thermal_network(visible_network: CameraNetwork, pairs, offset: RigOffset | Rig,
+                           thermal_camera: CameraModel | None = None, scale: float = 1.0,
+                           source: str | None = None) -> CameraNetwork:
     """Thermal views (named by the thermal images) from the registered visible views of
-    ``pairs`` ((visible name, thermal name) or a :class:`Pairing`), the rig ``offset`` and
-    the thermal intrinsics. ``scale``: world units per metre of the visible network.
-    Visible images not in the network are skipped and counted. Sparse points are shared.
+    ``pairs`` ((visible name, thermal name) or a :class:`Pairing`), the rig ``offset`` (a
+    :class:`RigOffset`, or a :class:`Rig` whose thermal camera is used when
+    ``thermal_camera`` is None) and the thermal intrinsics. ``scale``: world units per metre
+    of the visible network. ``source``: the rig file (default: the Rig's ``source``), named
+    when the thermal intrinsics are missing or unusable; the visible network's source is
+    named for its own problems. Visible images not in the network are skipped and counted.
+    Sparse points are shared.
     """
+    if isinstance(offset, Rig):
+        if thermal_camera is None:
+            thermal_camera = offset.thermal_camera
+        if source is None:
+            source = offset.source
+        offset = offset.offset
+    rig_src = source or None
     src = visible_network.source or None
     if thermal_camera is None:
-        raise SurveyError("the thermal camera intrinsics are missing.", src,
+        raise SurveyError("the thermal camera intrinsics are missing.", rig_src,
                           hint='Add "thermal_camera" to the rig file or give the calibration.')
-    thermal_camera.validate(name="thermal")
+    thermal_camera.validate(rig_src, name="thermal")
     if not (np.isfinite(scale) and scale > 0):
         raise ValueError(f"scale must be > 0 (world units per metre), not {scale!r}")
     views, missing = [], []

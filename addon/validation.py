@@ -51,11 +51,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import pointcloud as _pointcloud
 from .errors import SurveyError
 
 __all__ = ["ValidationParams", "ValidationResult", "read_observations", "merge_observations",
            "closest_points", "sample_bilinear", "validate", "pair_stats", "statistics",
-           "scatter_image", "scatter_png", "write_report", "PAIRS", "REASONS", "FILES"]
+           "scatter_image", "scatter_png", "refuse_existing", "write_report",
+           "OVERWRITE_HINT", "PAIRS", "REASONS", "FILES"]
 
 #: (reference x, other y) pairs, as in the Thermitage validation
 PAIRS = (("T_obs", "T_2D"), ("T_obs", "T_3D"), ("T_2D", "T_3D"))
@@ -148,28 +150,61 @@ def read_observations(path: str) -> dict[str, dict]:
     return out
 
 
+_SEPARATORS = "_- "
+
+
+def _match_control(oid: str, control) -> tuple[list, bool]:
+    """Control ids that the observation id ``oid`` names (``merge_observations``): the
+    exact id, else the ids equal to it but for case, else the longest control id that is a
+    prefix of it (case-insensitively) ending on a separator ('_', '-', ' '); among ids equal
+    but for case the one written as in ``oid`` wins. Returns (candidates, prefix) where
+    more than one candidate is an ambiguity."""
+    if oid in control:
+        return [oid], False
+    low = oid.lower()
+    best, n = [], -1
+    for k in control:
+        kl = k.lower()
+        if len(kl) >= n and low.startswith(kl) and (len(kl) == len(low)
+                                                    or low[len(kl)] in _SEPARATORS):
+            best, n = ([k] if len(kl) > n else best + [k]), len(kl)
+    if len(best) > 1:
+        same = [k for k in best if oid.startswith(k)]
+        best = same if len(same) == 1 else best
+    return best, n < len(low)
+
+
 def merge_observations(control: dict, path: str) -> dict:
     """Control points (``addon.control.read_control``) with T_obs (and the file's other
     numeric columns, under "observed") from a second CSV keyed by id (``read_observations``).
 
-    Ids match exactly, else case-insensitively, else by the observation id's part before
-    the first '_', '-' or space ("P4_rubber" -> "P4"). The observation id is kept as
-    "obs_id". SurveyError (file and line) for an id that matches no control point or a
-    control point matched twice. Returns a new dict; unmatched control points keep theirs.
+    Ids match exactly, else case-insensitively, else by the longest control id that is a
+    prefix of the observation id followed by '_', '-' or a space ("P4_rubber" -> "P4",
+    "GCP_1_brick" -> "GCP_1" rather than "GCP"; also case-insensitive). Where control ids
+    differ only in case, the one written as in the observation id is taken. The
+    observation id is kept as "obs_id". SurveyError (file and line) for an id that matches
+    no control point, matches several (ambiguous) or a control point matched twice. Returns
+    a new dict; unmatched control points keep theirs.
     """
     obs = read_observations(path)
     out = {k: dict(v) for k, v in control.items()}
-    lower = {k.lower(): k for k in control}
     taken = {}
     for oid, entry in obs.items():
-        key = oid if oid in control else lower.get(oid.lower())
-        if key is None:
-            key = lower.get(re.split(r"[_\- ]", oid, maxsplit=1)[0].lower())
-        if key is None:
+        cand, prefix = _match_control(oid, control)
+        if not cand:
             raise SurveyError(f"the observation '{oid}' matches no control point id "
                               f"({', '.join(list(control)[:12])}).", path, entry["_line"],
                               hint="Use the ids of the coordinates file, or ids that start "
-                                   "with them followed by '_' (P4_rubber for P4).")
+                                   "with them followed by '_', '-' or a space (P4_rubber "
+                                   "for P4).")
+        if len(cand) > 1:
+            how = "starts with" if prefix else "equals"
+            raise SurveyError(f"the observation '{oid}' is ambiguous: it {how} the control "
+                              f"point ids {', '.join(repr(k) for k in cand)} but for case.",
+                              path, entry["_line"],
+                              hint="Write the observation id with the exact case of its "
+                                   "control point id.")
+        key = cand[0]
         if key in taken:
             raise SurveyError(f"the observations '{taken[key]}' and '{oid}' both match the "
                               f"control point '{key}'.", path, entry["_line"],
@@ -183,67 +218,23 @@ def merge_observations(control: dict, path: str) -> dict:
 
 # ============================================================================ geometry
 
-def _closest_on_triangles(p, a, b, c):
-    """Closest points of triangles (a, b, c) (M, 3) to the point p (3,): barycentric (M, 3)
-    (Ericson, Real-Time Collision Detection 5.1.5, vectorised)."""
-    ab, ac, ap = b - a, c - a, p - a
-    bp, cp = p - b, p - c
-    dot = lambda u, v: np.einsum("ij,ij->i", u, v)  # noqa: E731
-    d1, d2 = dot(ab, ap), dot(ac, ap)
-    d3, d4 = dot(ab, bp), dot(ac, bp)
-    d5, d6 = dot(ab, cp), dot(ac, cp)
-    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        den = va + vb + vc
-        v = np.where(den != 0, vb / den, 1 / 3)
-        w = np.where(den != 0, vc / den, 1 / 3)
-        bary = np.stack([1 - v - w, v, w], 1)
-        regions = [  # (mask, barycentric), first match wins: apply in reverse
-            ((d1 <= 0) & (d2 <= 0), (1.0, 0.0, 0.0)),
-            ((d3 >= 0) & (d4 <= d3), (0.0, 1.0, 0.0)),
-            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), None),
-            ((d6 >= 0) & (d5 <= d6), (0.0, 0.0, 1.0)),
-            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), None),
-            ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), None),
-        ]
-        t_ab = d1 / (d1 - d3)
-        t_ac = d2 / (d2 - d6)
-        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        edge = {2: np.stack([1 - t_ab, t_ab, 0 * t_ab], 1),
-                4: np.stack([1 - t_ac, 0 * t_ac, t_ac], 1),
-                5: np.stack([0 * t_bc, 1 - t_bc, t_bc], 1)}
-    for k in range(len(regions) - 1, -1, -1):
-        mask, val = regions[k]
-        bary = np.where(mask[:, None], np.asarray(val) if val is not None else edge[k], bary)
-    return bary
-
-
 def closest_points(V: np.ndarray, F: np.ndarray, P: np.ndarray):
     """Closest mesh points to points P (N, 3): (points (N, 3), face (N,) int64, barycentric
-    (N, 3) in that face, distance (N,) metres). Exact; faces are pruned per point with
-    bounding spheres (centroid, radius) so that only a few are tested exactly."""
+    (N, 3) in that face, distance (N,) metres). Exact: ``addon.pointcloud.closest_points``
+    (grid-accelerated), with its barycentrics (b1, b2) as (1 - b1 - b2, b1, b2)."""
     V = np.asarray(V, np.float64)
     F = np.asarray(F, np.int64)
     P = np.asarray(P, np.float64).reshape(-1, 3)
-    shift = 0.5 * (V.min(0) + V.max(0))            # large survey coordinates
-    tri = V[F] - shift
-    cen = tri.mean(1)
-    rad = np.linalg.norm(tri - cen[:, None], axis=2).max(1)
-    out_p = np.full((len(P), 3), np.nan)
-    out_f = np.full(len(P), -1, np.int64)
-    out_b = np.full((len(P), 3), np.nan)
-    out_d = np.full(len(P), np.inf)
-    for i, p in enumerate(P - shift):
-        dc = np.linalg.norm(cen - p, axis=1)
-        cand = np.flatnonzero(dc - rad <= (dc + rad).min() * (1 + 1e-9) + 1e-12)
-        t = tri[cand]
-        b = _closest_on_triangles(p, t[:, 0], t[:, 1], t[:, 2])
-        q = np.einsum("ij,ijk->ik", b, t)
-        d = np.linalg.norm(q - p, axis=1)
-        d[~np.isfinite(d)] = np.inf
-        k = int(np.argmin(d))
-        out_p[i], out_f[i], out_b[i], out_d[i] = q[k] + shift, cand[k], b[k], d[k]
-    return out_p, out_f, out_b, out_d
+    face, b12, dist = _pointcloud.closest_points(V, F, P)
+    bary = np.column_stack([1.0 - b12.sum(axis=1), b12])
+    found = face >= 0
+    bary[~found] = np.nan
+    pts = np.full((len(P), 3), np.nan)
+    if found.any():
+        t = V[F[face[found]]]
+        pts[found] = (t[:, 0] + b12[found, :1] * (t[:, 1] - t[:, 0])
+                      + b12[found, 1:] * (t[:, 2] - t[:, 0]))
+    return pts, face, bary, dist
 
 
 def _face_normals(V, F):
@@ -314,7 +305,9 @@ def validate(points: dict, network, images, V: np.ndarray, F: np.ndarray, atlas=
     optional; without them T_3D is NaN ("no texture"). ``caster``: a RayCaster of (V, F)
     to reuse.
 
-    Each point's dict: id, xyz, T_obs, mesh_distance_m, face, surface_xyz, normal, T_2D,
+    Each point's dict: id, obs_id (the observation id T_obs came from,
+    ``merge_observations``; None when it was not merged), observed (that file's other
+    numeric columns, {} if none), xyz, T_obs, mesh_distance_m, face, surface_xyz, normal, T_2D,
     view (key), image (name), u, v (px), distance_m, angle_deg, n_views, views (every view
     that sees it: view, u, v, distance_m, angle_deg, T), rejected ({reason: [view keys]}),
     T_3D, uv (glTF), texel (x, y texel coordinates), dT_2D_obs, dT_3D_obs, dT_3D_2D,
@@ -399,7 +392,9 @@ def validate(points: dict, network, images, V: np.ndarray, F: np.ndarray, atlas=
         t_obs = _nan_if_none(pt.get("T_obs"))
         best = min(seen[i], key=lambda s: (s["angle_deg"], s["distance_m"])) if seen[i] \
             else None
-        row = {"id": pid, "xyz": X[i].tolist(), "T_obs": t_obs,
+        row = {"id": pid, "obs_id": pt.get("obs_id"),
+               "observed": dict(pt.get("observed") or {}), "xyz": X[i].tolist(),
+               "T_obs": t_obs,
                "mesh_distance_m": float(dmesh[i]), "face": int(face[i]),
                "surface_xyz": Xs[i].tolist(), "normal": normal[i].tolist(),
                "T_2D": best["T"] if best else math.nan,
@@ -583,10 +578,21 @@ def _png_bytes(stats, rows) -> bytes:
     return buf.tobytes()
 
 
-def _refuse(path, overwrite):
+#: the overwrite refusal's default hint (the batch script's wording)
+OVERWRITE_HINT = "Choose another output folder or pass --overwrite."
+
+
+def _refuse(path, overwrite, hint: str = OVERWRITE_HINT):
     if os.path.exists(path) and not overwrite:
-        raise SurveyError("the output already exists.", path,
-                          hint="Choose another output folder or pass --overwrite.")
+        raise SurveyError("the output already exists.", path, hint=hint)
+
+
+def refuse_existing(out_dir: str, overwrite: bool = False, hint: str = OVERWRITE_HINT):
+    """SurveyError (naming the file, with ``hint``) when one of the report FILES exists in
+    out_dir and not ``overwrite``: what ``write_report`` checks first, for callers that
+    want to refuse before validating."""
+    for f in FILES:
+        _refuse(os.path.join(os.fspath(out_dir), f), overwrite, hint)
 
 
 def _write(path, data: bytes | str):
@@ -598,11 +604,12 @@ def _write(path, data: bytes | str):
                           hint="Check that the folder exists and is writable.") from None
 
 
-def scatter_png(path: str, stats: dict, rows: list, overwrite: bool = False) -> str:
+def scatter_png(path: str, stats: dict, rows: list, overwrite: bool = False,
+                hint: str = OVERWRITE_HINT) -> str:
     """Write ``scatter_image(stats, rows)`` as a PNG; refuses to replace a file unless
-    ``overwrite`` (SurveyError naming it). Returns the path."""
+    ``overwrite`` (SurveyError naming it, with ``hint``). Returns the path."""
     path = os.fspath(path)
-    _refuse(path, overwrite)
+    _refuse(path, overwrite, hint)
     _write(path, _png_bytes(stats, rows))
     return path
 
@@ -625,7 +632,7 @@ def _jsonable(v):
     return v
 
 
-CSV_COLUMNS = ("id", "x", "y", "z", "T_obs", "T_2D", "T_3D", "dT_2D_obs", "dT_3D_obs",
+CSV_COLUMNS = ("id", "obs_id", "x", "y", "z", "T_obs", "T_2D", "T_3D", "dT_2D_obs", "dT_3D_obs",
                "dT_3D_2D", "view", "u", "v", "distance_m", "angle_deg", "n_views",
                "mesh_distance_m", "status", "reason")
 
@@ -710,17 +717,18 @@ surface normal and the direction to the camera.</p>
 
 
 def write_report(out_dir: str, result: ValidationResult, parameters: dict | None = None,
-                 overwrite: bool = False) -> dict:
+                 overwrite: bool = False, hint: str = OVERWRITE_HINT) -> dict:
     """Write validation.json (points, stats, summary, parameters), validation.csv (one row
-    per point, empty cells for NaN), validation.png (``scatter_image``) and validation.html
-    (self-contained) into out_dir (created if needed). ``parameters``: what produced the
-    temperatures (fusion mode, emissivity settings, ...), written into the JSON and HTML.
+    per point, the observation id beside the id, empty cells for NaN), validation.png
+    (``scatter_image``) and validation.html (self-contained) into out_dir (created if
+    needed). ``parameters``: what produced the temperatures (fusion mode, emissivity
+    settings, ...), written into the JSON and HTML.
     Refuses, before writing anything, when one of the files exists and not ``overwrite``
-    (SurveyError naming it). Returns {"json", "csv", "png", "html": path}."""
+    (SurveyError naming it; ``hint`` says what to do: by default "... pass --overwrite",
+    the Blender operator passes its own). Returns {"json", "csv", "png", "html": path}."""
     out_dir = os.fspath(out_dir)
     paths = {f.rsplit(".", 1)[1]: os.path.join(out_dir, f) for f in FILES}
-    for pth in paths.values():
-        _refuse(pth, overwrite)
+    refuse_existing(out_dir, overwrite, hint)
     os.makedirs(out_dir, exist_ok=True)
     png = _png_bytes(result.stats, result.points)
     doc = {"units": "degC", "summary": result.summary, "statistics": result.stats,

@@ -16,8 +16,8 @@ import math
 
 from .control import read_control
 from .errors import SurveyError
-from .validation import (FILES, ValidationParams, _jsonable, merge_observations, validate,
-                         write_report)
+from .validation import (FILES, OVERWRITE_HINT, ValidationParams, _jsonable,
+                         merge_observations, refuse_existing, validate, write_report)
 
 __all__ = ["FILES", "load_points", "has_observations", "brief", "run"]
 
@@ -59,29 +59,21 @@ def _fmt(v, f=".3f"):
     return format(v, f) if v is not None and math.isfinite(v) else "n/a"
 
 
-def _keep_observation_ids(result, points) -> None:
-    """validate() keeps T_obs only: add which observation it came from (merge_observations'
-    obs_id, e.g. P4_rubber, and the file's other columns) to the rows it reports."""
-    for r in result.points:
-        p = points.get(r["id"], {})
-        for k in ("obs_id", "observed"):
-            if k in p:
-                r[k] = p[k]
-
-
 def run(points: dict, network, images, V, F, atlas, texture, out_dir: str,
         parameters: dict | None = None, overwrite: bool = False,
         params: ValidationParams | None = None, texture_name: str = "T",
-        corrected_texture=None, corrected_name: str = "T_corrected") -> dict:
+        corrected_texture=None, corrected_name: str = "T_corrected",
+        hint: str = OVERWRITE_HINT) -> dict:
     """Validate, write the report files into ``out_dir`` and return report.json's
     ``validation``: files, texture, summary, statistics, points (compact), parameters and,
     with ``corrected_texture``, ``corrected`` (the corrected texture's summary and
-    statistics)."""
+    statistics). An existing report file is refused (unless ``overwrite``) before anything
+    is validated, with ``hint`` saying what to do (default: the batch's --overwrite)."""
     from .raycast import RayCaster
 
+    refuse_existing(out_dir, overwrite, hint)
     caster = RayCaster(V, F)
     res = validate(points, network, images, V, F, atlas, texture, params, caster=caster)
-    _keep_observation_ids(res, points)
     par = dict(parameters or {})
     par.setdefault("T_3D texture", texture_name)
     corrected = None
@@ -98,7 +90,7 @@ def run(points: dict, network, images, V, F, atlas, texture, out_dir: str,
                      "points": [{k: _jsonable(r.get(k)) for k in ("id", "T_3D", "dT_3D_obs",
                                                                   "dT_3D_2D", "status")}
                                 for r in rc.points]}
-    paths = write_report(out_dir, res, par, overwrite=overwrite)
+    paths = write_report(out_dir, res, par, overwrite=overwrite, hint=hint)
     entry = {"files": paths, "texture": texture_name, "summary": res.summary,
              "statistics": _jsonable(res.stats),
              "points": [{k: _jsonable(r.get(k)) for k in _POINT_KEYS} for r in res.points],

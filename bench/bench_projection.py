@@ -89,7 +89,7 @@ def main(argv=None) -> int:
           f"job {out['wall']:.1f} s, process {wall:.1f} s, peak RSS {peak:.0f} MB, "
           f"coverage {out['coverage']['fraction'] * 100:.1f} %")
     for k, v in out["timings"].items():
-        print(f"  {k:24s} {v:7.2f} s")
+        print(f"  {k:36s} {v:7.2f} s")
     return 0
 
 

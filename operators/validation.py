@@ -150,16 +150,13 @@ class THERMAL3D_OT_validation_report(bpy.types.Operator):
                           else None,
                           "object": obj.name, "survey": coll.name, "control": control,
                           "observations": obs}
-            for f in validation_job.FILES:
-                if os.path.exists(os.path.join(out, f)) and not self.overwrite:
-                    raise SurveyError("the output already exists.", os.path.join(out, f),
-                                      hint="Tick Overwrite or choose another output folder.")
             entry = validation_job.run(
                 points, network, images, atlas.vertices, atlas.faces, atlas, texture, out,
                 parameters, overwrite=self.overwrite,
                 params=ValidationParams(max_mesh_distance=self.max_distance,
                                         max_angle=max_angle),
-                texture_name="corrected" if correction else "apparent")
+                texture_name="corrected" if correction else "apparent",
+                hint="Tick Overwrite or choose another output folder.")
         except (SurveyError, ValueError) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

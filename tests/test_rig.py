@@ -12,7 +12,7 @@ import pytest
 from addon.camera_models import CameraModel
 from addon.errors import SurveyError
 from addon.network import CameraNetwork, View
-from addon.rig import (RigOffset, derive_thermal_network, estimate_offset, exif_time,
+from addon.rig import (Rig, RigOffset, derive_thermal_network, estimate_offset, exif_time,
                        pair_images, read_rig, read_times_csv, write_rig)
 
 LEVER = np.array([0.07, -0.02, 0.01])
@@ -155,6 +155,44 @@ def test_scale_and_unregistered_pairs(offset):
         derive_thermal_network(net, pairs[-1:], offset, TH_CAM)
     with pytest.raises(SurveyError, match="parameters"):
         derive_thermal_network(net, pairs, offset, CameraModel("PINHOLE", 640, 512, [1, 2, 3]))
+
+
+def test_missing_thermal_intrinsics_name_the_rig_file(offset):
+    """The error names the rig file (source=, or the Rig's), never the visible network's."""
+    net = visible_network()
+    net.source = "/survey/sparse/0"
+    pairs = dji_pairs(net)
+    with pytest.raises(SurveyError, match="intrinsics are missing") as e:
+        derive_thermal_network(net, pairs, offset, None, source="/survey/rig.json")
+    assert e.value.path == "/survey/rig.json" and "rig file" in str(e.value)
+    rig = Rig(offset, None, "/survey/from_rig.json")
+    with pytest.raises(SurveyError, match="intrinsics are missing") as e:
+        derive_thermal_network(net, pairs, rig)
+    assert e.value.path == "/survey/from_rig.json"
+    with pytest.raises(SurveyError, match="intrinsics are missing") as e:
+        derive_thermal_network(net, pairs, rig, source="/elsewhere/rig.json")
+    assert e.value.path == "/elsewhere/rig.json"
+    with pytest.raises(SurveyError, match="intrinsics are missing") as e:
+        derive_thermal_network(net, pairs, offset, None)
+    assert e.value.path is None                       # not the visible network's source
+    # bad intrinsics are reported against the rig file too
+    with pytest.raises(SurveyError, match="parameters") as e:
+        derive_thermal_network(net, pairs, offset, CameraModel("PINHOLE", 640, 512, [1, 2]),
+                               source="/survey/rig.json")
+    assert e.value.path == "/survey/rig.json"
+    # a Rig with intrinsics derives like its offset and camera given apart
+    a = derive_thermal_network(net, pairs, Rig(offset, TH_CAM, "/survey/rig.json"), scale=2.0)
+    b = derive_thermal_network(net, pairs, offset, TH_CAM, scale=2.0)
+    assert [v.name for v in a.views] == [v.name for v in b.views]
+    for va, vb in zip(a.views, b.views):
+        np.testing.assert_array_equal(va.R, vb.R) and np.testing.assert_array_equal(va.t, vb.t)
+        assert va.camera is TH_CAM
+    assert a.source == net.source                     # the derived network is the survey's
+    # the visible network still names itself when none of its images is registered
+    with pytest.raises(SurveyError, match="none of the 1 paired") as e:
+        derive_thermal_network(net, [("x_W.JPG", "x_T.JPG")], offset, TH_CAM,
+                               source="/survey/rig.json")
+    assert e.value.path == "/survey/sparse/0"
 
 
 # -------------------------------------------------------------------------- estimation

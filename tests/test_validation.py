@@ -438,3 +438,136 @@ def test_with_the_texture_of_the_texturing_pipeline(survey, tmp_path):
         assert res.stats[key]["rmse"] < 0.01 and res.stats[key]["r2"] > 0.9999, key
     paths = write_report(str(tmp_path / "val"), res, {"fusion": result.report["fusion"]})
     assert "weighted" in open(paths["html"], encoding="utf-8").read()
+
+
+# ------------------------------------------------------------------ review fixes
+
+def test_merge_observations_longest_prefix_on_separator_boundaries(tmp_path):
+    """A control id that contains '_' itself takes a suffix too: the observation goes to the
+    control id that is its longest prefix followed by '_', '-', a space or the end."""
+    control = {k: {"xyz": np.zeros(3), "accuracy": None, "T_obs": None}
+               for k in ("GCP", "GCP_1", "GCP_10", "P1", "P10")}
+    p = tmp_path / "obs.csv"
+    p.write_text("id,T_obs\nGCP_1_brick,1\ngcp_10 rubber,2\nGCP-paint,3\nP10_a,4\np1,5\n")
+    m = merge_observations(control, str(p))
+    assert {k: (v["T_obs"], v.get("obs_id")) for k, v in m.items()} == {
+        "GCP": (3.0, "GCP-paint"), "GCP_1": (1.0, "GCP_1_brick"),
+        "GCP_10": (2.0, "gcp_10 rubber"), "P1": (5.0, "p1"), "P10": (4.0, "P10_a")}
+    # a prefix must end on a separator: P1x is neither P1 nor P10
+    p.write_text("id,T_obs\nP10,1\nP1x,2\n")
+    with pytest.raises(SurveyError, match="P1x") as e:
+        merge_observations(control, str(p))
+    assert e.value.path == str(p) and e.value.line == 3
+    # two observations for GCP_1 (exact and suffixed): refused, naming the second
+    p.write_text("id,T_obs\nGCP_1,1\nGCP_1_b,2\n")
+    with pytest.raises(SurveyError, match="both match the control point 'GCP_1'") as e:
+        merge_observations(control, str(p))
+    assert e.value.line == 3
+    # control ids equal but for case: the observation's own case decides, else ambiguous
+    twins = {k: {"xyz": np.zeros(3), "T_obs": None} for k in ("Ab", "aB", "Cd")}
+    p.write_text("id,T_obs\naB_x,1\nAb,2\ncd-y,3\n")
+    m = merge_observations(twins, str(p))
+    assert (m["aB"]["obs_id"], m["Ab"]["obs_id"], m["Cd"]["obs_id"]) == ("aB_x", "Ab", "cd-y")
+    for oid in ("ab", "AB_1"):
+        p.write_text(f"id,T_obs\nCd,1\n{oid},2\n")
+        with pytest.raises(SurveyError, match="ambiguous") as e:
+            merge_observations(twins, str(p))
+        assert e.value.path == str(p) and e.value.line == 3 and oid in str(e.value)
+
+
+def test_rows_say_which_observation_t_obs_came_from(survey, tmp_path):
+    """validate() keeps merge_observations' obs_id and observed; validation.json and
+    validation.csv (obs_id column) carry them."""
+    s, scene = survey, survey["scene"]
+    pts = {k.replace("_", ""): v for k, v in _smooth_points(n_per_side=1, seed=5).items()}
+    ids = list(pts)
+    control = {k: {"xyz": p, "accuracy": None, "T_obs": None} for k, (p, _) in pts.items()}
+    obs = tmp_path / "obs.csv"
+    obs.write_text("Point ID,T_obs (degC),T_2D (degC)\n" + "".join(
+        f"{k}_rubber,{float(scene.temperature(pts[k][0][None])[0]):.4f},1.5\n"
+        for k in ids[:2]))
+    merged = merge_observations(control, str(obs))
+    res = validate(merged, s["net"], s["images"], scene.vertices, scene.faces, s["atlas"],
+                   s["texture"], caster=s["caster"])
+    rows = {r["id"]: r for r in res.points}
+    assert rows[ids[0]]["obs_id"] == f"{ids[0]}_rubber"
+    assert rows[ids[0]]["observed"] == {"T_2D": 1.5}
+    assert rows[ids[-1]]["obs_id"] is None and rows[ids[-1]]["observed"] == {}
+    paths = write_report(str(tmp_path / "val"), res)
+    doc = {p["id"]: p for p in json.loads(open(paths["json"]).read())["points"]}
+    assert doc[ids[1]]["obs_id"] == f"{ids[1]}_rubber" and doc[ids[1]]["observed"] == \
+        {"T_2D": 1.5}
+    with open(paths["csv"], newline="") as f:
+        reader = csv.DictReader(f)
+        assert reader.fieldnames[:2] == ["id", "obs_id"]
+        got = {r["id"]: r["obs_id"] for r in reader}
+    assert got == {ids[0]: f"{ids[0]}_rubber", ids[1]: f"{ids[1]}_rubber",
+                   **{k: "" for k in ids[2:]}}
+
+
+def test_overwrite_refusal_hint_is_the_callers(survey, tmp_path):
+    """write_report(hint=...) and validation_job.run(hint=...): Blender says 'Tick
+    Overwrite', the batch default says '--overwrite'; run refuses before validating."""
+    from addon import validation_job
+
+    s, scene = survey, survey["scene"]
+    pts = _smooth_points(n_per_side=1, seed=5)
+    control = {k: {"xyz": p, "T_obs": 15.0} for k, (p, _) in pts.items()}
+    res = validate(control, s["net"], s["images"], scene.vertices, scene.faces,
+                   caster=s["caster"])
+    out = tmp_path / "val"
+    write_report(str(out), res)
+    tick = "Tick Overwrite or choose another output folder."
+    with pytest.raises(SurveyError) as e:
+        write_report(str(out), res, hint=tick)
+    assert e.value.hint == tick and "--overwrite" not in str(e.value)
+    with pytest.raises(SurveyError, match="--overwrite"):
+        write_report(str(out), res)
+    calls = []
+
+    def no_validate(*a, **k):
+        calls.append(a)
+        raise AssertionError("validated before refusing")
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(validation_job, "validate", no_validate)
+    try:
+        with pytest.raises(SurveyError) as e:
+            validation_job.run(control, s["net"], s["images"], scene.vertices, scene.faces,
+                               None, None, str(out), hint=tick)
+    finally:
+        mp.undo()
+    assert e.value.hint == tick and e.value.path.startswith(str(out)) and not calls
+
+
+def test_validate_uses_the_grid_accelerated_closest_points(survey, monkeypatch):
+    """One closest-point search in the engine (addon.pointcloud); validation.closest_points
+    is a thin wrapper with its (points, face, barycentric (N, 3), distance) form."""
+    import addon.pointcloud as PC
+    import addon.validation as VAL
+
+    assert not hasattr(VAL, "_closest_on_triangles")
+    rng = np.random.default_rng(4)
+    V = rng.normal(size=(40, 3)) + 5e5                  # survey-frame coordinates
+    F = rng.integers(0, 40, size=(60, 3))
+    P = rng.normal(size=(25, 3)) * 1.5 + 5e5
+    f_ref, b_ref, d_ref = PC.closest_points(V, F, P)
+    q, f, b, d = closest_points(V, F, P)
+    assert np.array_equal(f, f_ref) and np.array_equal(d, d_ref)
+    np.testing.assert_allclose(b[:, 1:], b_ref) and np.testing.assert_allclose(b.sum(1), 1)
+    np.testing.assert_allclose(q, np.einsum("ij,ijk->ik", b, V[F[f]]))
+    calls = []
+    real = PC.closest_points
+
+    def spy(*a, **k):
+        calls.append(len(a[2]))
+        return real(*a, **k)
+
+    monkeypatch.setattr(PC, "closest_points", spy)
+    s, scene = survey, survey["scene"]
+    pts = _smooth_points(n_per_side=1, seed=5)
+    res = validate({k: {"xyz": p, "T_obs": 15.0} for k, (p, _) in pts.items()}, s["net"],
+                   s["images"], scene.vertices, scene.faces, caster=s["caster"])
+    assert calls == [len(pts)]
+    for r in res.points:
+        assert r["mesh_distance_m"] < 1e-6 and r["face"] >= 0
