@@ -504,8 +504,14 @@ def _ceil_div(a, b):
     return -((-a) // b)
 
 
-def rasterize(atlas: Atlas, small_faces: bool = True, chunk: int = 1 << 18) -> TexelSurface:
+def rasterize(atlas: Atlas, small_faces: bool = True, chunk: int = 1 << 18,
+              faces: np.ndarray | None = None) -> TexelSurface:
     """Every texel whose centre lies inside a face's UV triangle.
+
+    ``faces`` (indices): only those faces (a tile of the atlas, see tile_faces); ``face``
+    still holds indices into the whole mesh, ``area`` is the subset's. A texel claimed by
+    faces of two tiles (only overlapping UVs) or an extra texel (below) taken by another
+    tile's face is then not detected: the caller's last write wins.
 
     Exact and watertight: UVs are snapped to a 1/1024-texel fixed-point grid and tested with
     integer edge functions; a centre on a shared edge or vertex goes to exactly one face by the
@@ -522,6 +528,14 @@ def rasterize(atlas: Atlas, small_faces: bool = True, chunk: int = 1 << 18) -> T
     centroid as position (bary 1/3, 1/3, 1/3), so for them only the texel centre UV differs
     from the interpolated one.
     """
+    if faces is not None:
+        sub = np.asarray(faces, dtype=np.int64)
+        part = Atlas(atlas.width, atlas.height, atlas.texel_size, atlas.vertices,
+                     np.asarray(atlas.faces)[sub], atlas.uv, atlas.vertex_map,
+                     np.asarray(atlas.chart)[sub], atlas.padding)
+        s = rasterize(part, small_faces, chunk)
+        s.face = sub[s.face]
+        return s
     W, H = int(atlas.width), int(atlas.height)
     Fc = np.asarray(atlas.faces, dtype=np.int64)
     uv = np.asarray(atlas.uv, dtype=np.float64)
@@ -697,6 +711,17 @@ def rasterize(atlas: Atlas, small_faces: bool = True, chunk: int = 1 << 18) -> T
                         extra)
 
 
+def tile_faces(atlas: Atlas, rows: int) -> list[np.ndarray]:
+    """Faces split into tiles by the texel row of their UV centroid (bands of ``rows``
+    rows, top to bottom): each face belongs to exactly one tile, so every tile rasterises
+    its faces completely (their texels may reach a few rows past the band)."""
+    cy = np.asarray(atlas.uv)[np.asarray(atlas.faces)][:, :, 1].mean(axis=1) * atlas.height
+    band = np.clip((cy // max(int(rows), 1)).astype(np.int64), 0, None)
+    order = np.argsort(band, kind="stable")
+    cuts = np.searchsorted(band[order], np.arange(1, int(band.max()) + 2 if len(band) else 1))
+    return [t for t in np.split(order, cuts[:-1]) if len(t)]
+
+
 def chart_map(atlas: Atlas, surface: TexelSurface) -> np.ndarray:
     """(H, W) int64 chart id of every covered texel, -1 elsewhere."""
     img = np.full((surface.height, surface.width), -1, np.int64)
@@ -806,6 +831,35 @@ def estimate_bytes(width: int, height: int, n_views: int = 1, channels: int = 1,
     n = float(width) * float(height)
     per = coverage * (SURFACE_BYTES + channels * (PROJECTION_BYTES + n_views * VIEW_BYTES))
     return int(math.ceil(n * (per + channels * IMAGE_BYTES)))
+
+
+#: Bytes per covered texel of one tile while it is rasterised and fused.
+TILE_TEXEL_BYTES = 200
+#: Bytes per atlas texel of the full-size images kept while tiles are fused: 7 float32
+#: channels (28), covered + chart maps (5), the viewer channels Y, A (8), gutter fill (4).
+FULL_IMAGE_BYTES = 45
+#: Memory for one tile's texel arrays (and at most a quarter of what is available).
+TILE_BUDGET = 3 << 30
+
+
+def plan_tiles(width: int, height: int, n_views: int = 1, available: int | None = None,
+               fraction: float = 0.8) -> int | None:
+    """None when the atlas can be rasterised and fused whole (estimate_bytes fits), else the
+    number of texel rows per tile (tile_faces) so that one tile's texels (TILE_TEXEL_BYTES
+    each) fit ``TILE_BUDGET`` beside the full-size images. SurveyError (check_memory's) when
+    even the full-size images do not fit."""
+    if available is None:
+        available = available_memory()
+    if available is None or estimate_bytes(width, height, n_views=n_views) <= \
+            fraction * available:
+        return None
+    full = float(width) * height * FULL_IMAGE_BYTES
+    budget = min(TILE_BUDGET, 0.25 * available)
+    if n_views > 1 or full + budget > fraction * available:
+        # median fusion keeps every sample; or the images alone are too large
+        check_memory(width, height, available, n_views=n_views, fraction=fraction)
+    rows = int(budget / (float(width) * COVERAGE * TILE_TEXEL_BYTES))
+    return max(16, min(rows, int(height)))
 
 
 def available_memory() -> int | None:

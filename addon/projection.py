@@ -287,13 +287,17 @@ FACE_CHUNK = 1 << 16     # faces per kernel call (progress and cancel granularit
 
 
 def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
-               params: ProjectionParams | None = None):
+               params: ProjectionParams | None = None, g_ref: float | None = None,
+               map_cache: dict | None = None):
     """Generator form of fuse: yields (steps done, steps) - one step per view's depth map
     and one per chunk of faces - and returns the Fusion, so that a Blender modal operator
     can run it step by step and cancel it.
 
     Views are fused in groups whose maps fit ``MAP_BUDGET`` (median: all at once); each
-    group's maps are the view's image (float32 °C), depth map and depth-edge distance."""
+    group's maps are the view's image (float32 °C), depth map and depth-edge distance.
+    ``map_cache`` (a dict the caller keeps) holds the maps between calls on parts of one
+    atlas (tiles), so depth maps are computed once; ``g_ref`` (m/px) fixes the weights'
+    normalisation (default: from this surface; it cancels in every fused value)."""
     from .fusion_kernel import N_COUNTERS, fuse_faces
 
     params = params or ProjectionParams()
@@ -303,7 +307,8 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
         raise ValueError(f"unknown sampling {params.sampling!r}")
     K = len(surface.xyz)
     nv = len(views)
-    g_ref = reference_gsd(views, surface.xyz) if K else 1.0
+    if g_ref is None:
+        g_ref = reference_gsd(views, surface.xyz) if K else 1.0
     acc = np.zeros((K, 4))
     best = np.full((K, 5), np.nan, np.float32)   # w, T, angle, gsd, distance (float32 out)
     best[:, 0] = -1.0
@@ -337,27 +342,36 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
         n_blocks = 4 * get_num_threads()
         cos_max = float(np.cos(np.radians(params.max_angle)))
         for grp in groups:
-            gv = [views[k] for k in grp]
-            va = _view_arrays(gv)
-            off = np.zeros(len(grp), np.int64)
-            off[1:] = np.cumsum([per_view[k] // 12 for k in grp])[:-1]
-            P = sum(per_view[k] // 12 for k in grp)
-            img = np.empty(P, np.float32)
-            dep = np.empty(P, np.float32)
-            edg = np.empty(P, np.float32)
-            t = time.perf_counter()
-            for js, Ds in _depth_batches([views[k] for k in grp], caster, get_num_threads()):
-                for j, D in zip(js, Ds):
-                    k = grp[j]
-                    W, H = views[k].camera.width, views[k].camera.height
-                    s = slice(off[j], off[j] + W * H)
-                    img[s] = np.asarray(images[k], dtype=np.float32).reshape(-1)
-                    dep[s] = D.reshape(-1)
-                    edg[s] = edge_distance(depth_edges(D, params.depth_edge_rel)).reshape(-1)
-                    done += 1
-                t_maps += time.perf_counter() - t
+            key = (tuple(grp), params.depth_edge_rel)
+            if map_cache is not None and key in map_cache:
+                va, off, img, dep, edg = map_cache[key]
+                done += len(grp)
                 yield done, total
+            else:
+                gv = [views[k] for k in grp]
+                va = _view_arrays(gv)
+                off = np.zeros(len(grp), np.int64)
+                off[1:] = np.cumsum([per_view[k] // 12 for k in grp])[:-1]
+                P = sum(per_view[k] // 12 for k in grp)
+                img = np.empty(P, np.float32)
+                dep = np.empty(P, np.float32)
+                edg = np.empty(P, np.float32)
                 t = time.perf_counter()
+                for js, Ds in _depth_batches(gv, caster, get_num_threads()):
+                    for j, D in zip(js, Ds):
+                        k = grp[j]
+                        W, H = views[k].camera.width, views[k].camera.height
+                        s = slice(off[j], off[j] + W * H)
+                        img[s] = np.asarray(images[k], dtype=np.float32).reshape(-1)
+                        dep[s] = D.reshape(-1)
+                        edg[s] = edge_distance(depth_edges(D, params.depth_edge_rel)
+                                               ).reshape(-1)
+                        done += 1
+                    t_maps += time.perf_counter() - t
+                    yield done, total
+                    t = time.perf_counter()
+                if map_cache is not None:
+                    map_cache[key] = (va, off, img, dep, edg)
             t = time.perf_counter()
             for c0 in range(0, len(start), FACE_CHUNK):
                 sl = slice(c0, c0 + FACE_CHUNK)

@@ -38,10 +38,15 @@ class TexturingOptions:
     padding: int = 2
     existing_uv: np.ndarray | None = None   # (F, 3, 2) per-corner UVs, glTF convention
     params: ProjectionParams = field(default_factory=ProjectionParams)
+    tile_rows: int | None = None   # fuse in tiles of this many atlas rows (default: when the
+    #                                atlas does not fit in memory whole, addon.atlas.plan_tiles)
 
 
 @dataclass
 class TexturingResult:
+    """``surface`` / ``fusion``: the texels and their per-texel results; None when the atlas
+    was fused in tiles (too large to hold whole): then only the images in ``channels``."""
+
     atlas: object
     surface: object
     fusion: object
@@ -52,14 +57,18 @@ class TexturingResult:
     images: dict = field(default_factory=dict)   # view key -> (H, W) °C the projection used
 
 
-def _project(surface, views, images, caster, params):
-    steps = fuse_steps(surface, views, images, caster, params)
+def _project(surface, views, images, caster, params, g_ref=None, cache=None, tile=(0, 1)):
+    steps = fuse_steps(surface, views, images, caster, params, g_ref=g_ref, map_cache=cache)
+    ti, nt = tile
     while True:
         try:
             k, n = next(steps)
         except StopIteration as done:
             return done.value
-        yield "project", k, n
+        if nt == 1:
+            yield "project", k, n
+        else:     # progress over all tiles, in thousandths
+            yield "project", int(1000 * (ti + k / max(n, 1))), 1000 * nt
 
 
 def _mask_for(mask_dir, view):
@@ -91,7 +100,9 @@ def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: s
               options: TexturingOptions | None = None, exr_path: str | None = None,
               overwrite: bool = False, log=None):
     """Generator form of run: yields (stage, done, total) and returns the TexturingResult."""
-    from .atlas import check_memory, gutter_fill, median_gsd, rasterize, unwrap
+    from .atlas import (gutter_fill, median_gsd, plan_tiles, rasterize,
+                        tile_faces, unwrap)
+    from .projection import ViewStats, reference_gsd
     from .image_files import match_radiometric
     from .masks import apply_mask
     from .radiometry import read_radiometric
@@ -157,75 +168,108 @@ def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: s
     # --- atlas
     t = time.perf_counter()
     n_hold = len(views) if opt.params.blend == "median" else 1
-    if opt.texture_size:  # refuse before any long computation
-        check_memory(opt.texture_size, opt.texture_size, n_views=n_hold)
+    if opt.texture_size:  # refuse before any long computation (tiles when only too big
+        plan_tiles(opt.texture_size, opt.texture_size, n_views=n_hold)   # to fuse whole)
     caster = RayCaster(V, F)  # built once: median GSD and visibility share it
     gsd_median, gsd_info = median_gsd(CameraNetwork(views), V, F, caster=caster)
     texel = opt.texel_size if opt.texel_size else (None if opt.texture_size else gsd_median)
     atlas = unwrap(V, F, texel_size=None if opt.existing_uv is not None else texel,
                    texture_size=opt.texture_size, padding=opt.padding,
                    existing_uv=opt.existing_uv)
-    check_memory(atlas.width, atlas.height, n_views=n_hold)
+    H, W = atlas.height, atlas.width
+    tile_rows = opt.tile_rows or plan_tiles(W, H, n_views=n_hold)
     timings["atlas"] = time.perf_counter() - t
     log(f"atlas {atlas.width} x {atlas.height} texels, {atlas.texel_size * 1000:.1f} mm/texel "
         f"(median GSD {gsd_median * 1000:.1f} mm/px) ({timings['atlas']:.1f} s)")
-    t = time.perf_counter()
-    surface = rasterize(atlas)
-    timings["texel rasterisation"] = time.perf_counter() - t
-
-    # --- projection and fusion
-    t = time.perf_counter()
-    fusion = yield from _project(surface, views, images, caster, opt.params)
-    timings["projection and fusion"] = time.perf_counter() - t
-    for k, v in fusion.timings.items():      # its parts
+    # --- texels, projection and fusion (whole, or tile by tile into full-size images)
+    tiles = tile_faces(atlas, tile_rows) if tile_rows else [None]
+    if len(tiles) > 1:
+        log(f"fusing in {len(tiles)} tiles of {tile_rows} atlas rows")
+    fills = {"T": np.nan, "n": 0.0, "std": np.nan, "best": -1.0, "angle": np.nan,
+             "gsd": np.nan, "distance": np.nan}
+    channels = {name: np.full((H, W), fills[name], np.float32) for name in CHANNELS}
+    covered = np.zeros((H, W), bool)
+    chart = np.full((H, W), -1, np.int32)
+    stats = [ViewStats() for _ in views]
+    g_ref = None if len(tiles) == 1 else reference_gsd(views, atlas.vertices)
+    cache = {} if len(tiles) > 1 else None
+    t_rast = t_proj = 0.0
+    parts: dict = {}
+    surface = fusion = None
+    for ti, faces in enumerate(tiles):
+        t = time.perf_counter()
+        surface = rasterize(atlas, faces=faces)
+        t_rast += time.perf_counter() - t
+        t = time.perf_counter()
+        fusion = yield from _project(surface, views, images, caster, opt.params, g_ref, cache,
+                                     (ti, len(tiles)))
+        t_proj += time.perf_counter() - t
+        for k, v in fusion.timings.items():
+            parts[k] = parts.get(k, 0.0) + v
+        for st, fs in zip(stats, fusion.stats):
+            st.candidates += fs.candidates
+            st.used += fs.used
+            for r, c in fs.rejected.items():
+                st.rejected[r] += c
+        r, c = surface.rows, surface.cols
+        for name in CHANNELS:
+            channels[name][r, c] = getattr(fusion, name)
+        covered[r, c] = True
+        chart[r, c] = atlas.chart[surface.face]
+        g_ref = fusion.g_ref
+        if len(tiles) > 1:
+            surface = fusion = None
+    del cache
+    timings["texel rasterisation"] = t_rast
+    timings["projection and fusion"] = t_proj
+    for k, v in parts.items():      # its parts
         timings["projection: " + k] = v
     log(f"projected {len(views)} views ({timings['projection and fusion']:.1f} s)")
 
-    # --- channels, gutter
+    # --- report figures from the images (the same in both cases)
     t = time.perf_counter()
-    H, W = atlas.height, atlas.width
-    covered = np.zeros((H, W), bool)
-    covered[surface.rows, surface.cols] = True
-    channels = {}
-    fills = {"T": np.nan, "n": 0.0, "std": np.nan, "best": -1.0, "angle": np.nan,
-             "gsd": np.nan, "distance": np.nan}
-    for name in CHANNELS:
-        img = np.full((H, W), fills[name], np.float32)
-        img[surface.rows, surface.cols] = getattr(fusion, name)
-        channels[name] = img
-    chart = np.full((H, W), -1, np.int64)
-    chart[surface.rows, surface.cols] = atlas.chart[surface.face]
+    seen = channels["n"] > 0
+    n_seen = int(seen.sum())
+    n_texels = int(covered.sum())
+    Ts = channels["T"][seen]
+    angles = channels["angle"][seen]
+    angles = angles[np.isfinite(angles)]
+    from .atlas import _face_areas
+
+    area = float(_face_areas(atlas.vertices, atlas.faces).sum())
     # gutter texels (outside every face) take their chart's nearest value, so that filtering
     # never reads NaN at chart borders; covered texels keep exactly what fusion computed
     channels["T"] = gutter_fill(channels["T"], covered, chart)
+    del chart
     # Y, A: what image viewers (Blender, OpenCV) read as a grey image with alpha: T where it
     # is known (A = 1), NO_DATA_Y with A = 0 elsewhere, so that shaders never meet NaN
     known = np.isfinite(channels["T"])
     channels["Y"] = np.where(known, channels["T"], np.float32(NO_DATA_Y)).astype(np.float32)
     channels["A"] = known.astype(np.float32)
+    del known
     timings["gutter"] = time.perf_counter() - t
 
-    n_seen = int((fusion.n > 0).sum())
-    ang_ok = np.isfinite(fusion.angle)
     report = {
         "software": f"Thermal 3D {__version__}",
         "units": "degC",
         "fusion": {"mode": opt.params.blend, "formula": FORMULA,
-                   "parameters": opt.params.as_dict(), "g_ref_m_per_px": fusion.g_ref},
+                   "parameters": opt.params.as_dict(), "g_ref_m_per_px": g_ref},
         "atlas": {"width": W, "height": H, "texel_size_m": atlas.texel_size,
-                  "median_gsd_m": gsd_median, "padding": atlas.padding},
-        "coverage": {"texels": int(len(surface.xyz)), "texels_seen": n_seen,
-                     "fraction": n_seen / max(len(surface.xyz), 1),
-                     "area_m2": float(surface.area),
-                     "temperature_min_C": float(np.nanmin(fusion.T)) if n_seen else None,
-                     "temperature_max_C": float(np.nanmax(fusion.T)) if n_seen else None,
-                     "mean_views_per_texel": float(fusion.n[fusion.n > 0].mean()) if n_seen
+                  "median_gsd_m": gsd_median, "padding": atlas.padding,
+                  "tiles": len(tiles), "tile_rows": tile_rows},
+        "coverage": {"texels": n_texels, "texels_seen": n_seen,
+                     "fraction": n_seen / max(n_texels, 1),
+                     "area_m2": area,
+                     "temperature_min_C": float(Ts.min()) if n_seen else None,
+                     "temperature_max_C": float(Ts.max()) if n_seen else None,
+                     "mean_views_per_texel": float(channels["n"][seen].mean()) if n_seen
                      else 0.0},
         "images": {},
         "warnings": warnings,
         "timings_s": timings,
     }
-    for k, (view, st) in enumerate(zip(views, fusion.stats)):
+    del seen, Ts
+    for k, (view, st) in enumerate(zip(views, stats)):
         entry = per_image[view.key]
         entry.update(index=k, candidates=st.candidates, used=st.used, rejected=st.rejected)
         report["images"][view.key] = entry
@@ -237,8 +281,8 @@ def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: s
                           "(check that they are in the same frame and units).", image_dir,
                           hint="Import the mesh the survey was computed with, in the cameras' "
                                "frame; nothing was written.")
-    if ang_ok.any():
-        report["coverage"]["median_best_angle_deg"] = float(np.median(fusion.angle[ang_ok]))
+    if len(angles):
+        report["coverage"]["median_best_angle_deg"] = float(np.median(angles))
 
     attrs = {
         "thermal3d:units": "degC",

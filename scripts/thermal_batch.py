@@ -522,7 +522,14 @@ def _project(ext, args, network, objs, coll, out, extra_report=None, points=None
     result = texturing.run(network, V, F, os.path.abspath(args.images), opts, exr_path=None,
                            overwrite=args.overwrite, log=log, progress=progress)
     fusion = result.fusion
-    T_show = fusion.T
+    if fusion is None and (correcting or rois):
+        at = result.report["atlas"]
+        raise texturing.SurveyError(
+            f"the {at['width']} x {at['height']} atlas was fused in {at['tiles']} tiles (too "
+            "large to hold whole), and emissivity correction and regions of interest need "
+            "the texels whole.", hint="Use a smaller --texture-size or a larger --texel-size "
+            "for those, or apply them in Blender to the saved model; nothing was written.")
+    T_show = fusion.T if fusion is not None else result.channels["T"]
     extra, extra_attrs, correction = {}, {}, None
     mats = thermal_scene.triangle_materials(objs) \
         if (correcting or rois or args.ortho_material) else None
