@@ -767,13 +767,19 @@ def gutter_fill(image: np.ndarray, covered: np.ndarray, chart_id: np.ndarray | N
         src = np.where(cov, 0, 1).astype(np.uint8)
         _, lab = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5,
                                                  labelType=cv2.DIST_LABEL_PIXEL)
-        lut = np.zeros(int(lab.max()) + 1, np.int64)
-        cy, cx = np.nonzero(cov)
-        lut[lab[cy, cx]] = cy * cov.shape[1] + cx
-        ty, tx = np.nonzero(target)
-        s = lut[lab[ty, tx]]
-        sy, sx = s // cov.shape[1], s % cov.shape[1]
-        out[ty + oy, tx + ox] = img[sy + oy, sx + ox]
+        del src
+        h, w = cov.shape
+        lut = np.zeros(int(lab.max()) + 1, np.int64)   # label -> its texel (window index)
+        band = max(1, (1 << 22) // max(w, 1))           # rows at a time: index arrays small
+        for r0 in range(0, h, band):
+            cy, cx = np.nonzero(cov[r0:r0 + band])
+            cy += r0
+            lut[lab[cy, cx]] = cy * w + cx
+        for r0 in range(0, h, band):
+            ty, tx = np.nonzero(target[r0:r0 + band])
+            ty += r0
+            src_lin = lut[lab[ty, tx]]
+            out[ty + oy, tx + ox] = img[src_lin // w + oy, src_lin % w + ox]
 
     near = cv2.dilate(covered.astype(np.uint8), kernel).astype(bool) & ~covered
     if chart_id is None:

@@ -231,9 +231,13 @@ def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: s
     seen = channels["n"] > 0
     n_seen = int(seen.sum())
     n_texels = int(covered.sum())
-    Ts = channels["T"][seen]
+    t_min = float(np.min(channels["T"], where=seen, initial=np.inf)) if n_seen else None
+    t_max = float(np.max(channels["T"], where=seen, initial=-np.inf)) if n_seen else None
+    mean_n = float(channels["n"].sum(dtype=np.float64) / n_seen) if n_seen else 0.0
     angles = channels["angle"][seen]
     angles = angles[np.isfinite(angles)]
+    median_angle = float(np.median(angles)) if len(angles) else None
+    del seen, angles
     from .atlas import _face_areas
 
     area = float(_face_areas(atlas.vertices, atlas.faces).sum())
@@ -260,15 +264,13 @@ def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: s
         "coverage": {"texels": n_texels, "texels_seen": n_seen,
                      "fraction": n_seen / max(n_texels, 1),
                      "area_m2": area,
-                     "temperature_min_C": float(Ts.min()) if n_seen else None,
-                     "temperature_max_C": float(Ts.max()) if n_seen else None,
-                     "mean_views_per_texel": float(channels["n"][seen].mean()) if n_seen
-                     else 0.0},
+                     "temperature_min_C": t_min,
+                     "temperature_max_C": t_max,
+                     "mean_views_per_texel": mean_n},
         "images": {},
         "warnings": warnings,
         "timings_s": timings,
     }
-    del seen, Ts
     for k, (view, st) in enumerate(zip(views, stats)):
         entry = per_image[view.key]
         entry.update(index=k, candidates=st.candidates, used=st.used, rejected=st.rejected)
@@ -281,8 +283,8 @@ def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: s
                           "(check that they are in the same frame and units).", image_dir,
                           hint="Import the mesh the survey was computed with, in the cameras' "
                                "frame; nothing was written.")
-    if len(angles):
-        report["coverage"]["median_best_angle_deg"] = float(np.median(angles))
+    if median_angle is not None:
+        report["coverage"]["median_best_angle_deg"] = median_angle
 
     attrs = {
         "thermal3d:units": "degC",
