@@ -69,6 +69,12 @@ class THERMAL3D_PT_inspect(bpy.types.Panel):
         col.operator("thermal3d.roi_remove", text="", icon="REMOVE")
         layout.operator("thermal3d.roi_export", icon="EXPORT")
         layout.operator("thermal3d.validation_report", icon="CHECKMARK")
+        box = layout.box()
+        box.label(text="Deliver", icon="EXPORT")
+        col = box.column(align=True)
+        col.operator("thermal3d.export_orthophoto", icon="IMAGE_DATA")
+        col.operator("thermal3d.export_points", icon="POINTCLOUD_DATA")
+        col.operator("thermal3d.export_viewer", icon="WORLD")
         obj = context.active_object
         if obj is not None and "thermal3d_validation" in obj:
             _draw_validation(layout.box(), json.loads(obj["thermal3d_validation"]))

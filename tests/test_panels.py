@@ -115,13 +115,17 @@ def test_all_panels_draw_and_expose_their_settings(blank):
     ops = {e[1] for e in seen["THERMAL3D_PT_radiometry"] if e[0] == "operator"}
     assert {"thermal3d.correction_apply", "thermal3d.correction_revert"} <= ops
     assert any(e[0] == "template_list" for e in seen["THERMAL3D_PT_inspect"])
+    inspect_ops = {e[1] for e in seen["THERMAL3D_PT_inspect"] if e[0] == "operator"}
+    assert {"thermal3d.export_orthophoto", "thermal3d.export_points",
+            "thermal3d.export_viewer", "thermal3d.validation_report"} <= inspect_ops
     # every operator has a description (tooltip) and a label (F3 search)
     for op in ("import_colmap", "import_bundler", "import_metashape", "import_mesh",
                "set_scene_camera", "project",
                "project_interactive", "roi_add", "roi_remove", "roi_export",
                "correction_apply", "correction_revert", "material_emissivity_sync",
                "measure_point", "probe", "profile", "set_range", "export_legend",
-               "mask_preview", "range_save", "range_load"):
+               "mask_preview", "range_save", "range_load", "export_orthophoto",
+               "export_points", "export_viewer", "derive_rig_cameras", "validation_report"):
         rna = getattr(bpy.ops.thermal3d, op).get_rna_type()
         assert rna.name and rna.description, op
 
