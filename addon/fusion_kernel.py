@@ -108,6 +108,37 @@ def _nearest(m, off, W, H, u, v):
     return np.float64(m[off + i * W + j])
 
 
+@njit(parallel=True, error_model="numpy")
+def face_spheres(xyz, order, start, count):
+    """Per face group (texels order[start[f]:start[f]+count[f]]): centre = mean of its
+    texel positions, radius = largest texel distance from it + 1 mm (metres)."""
+    nf = start.shape[0]
+    fc = np.empty((nf, 3))
+    fr = np.empty(nf)
+    for f in prange(nf):
+        a, b = start[f], start[f] + count[f]
+        cx = cy = cz = 0.0
+        for q in range(a, b):
+            i = order[q]
+            cx += xyz[i, 0]
+            cy += xyz[i, 1]
+            cz += xyz[i, 2]
+        n = b - a
+        cx /= n
+        cy /= n
+        cz /= n
+        r2 = 0.0
+        for q in range(a, b):
+            i = order[q]
+            d = (xyz[i, 0] - cx) ** 2 + (xyz[i, 1] - cy) ** 2 + (xyz[i, 2] - cz) ** 2
+            r2 = max(r2, d)
+        fc[f, 0] = cx
+        fc[f, 1] = cy
+        fc[f, 2] = cz
+        fr[f] = math.sqrt(r2) + 1e-3
+    return fc, fr
+
+
 @njit(error_model="numpy")
 def kernel_meta(cam_meta, n):
     """lens_table meta (C, 5) -> (C, 9): + inverse grid steps and the grid's far corner
@@ -317,3 +348,4 @@ def _cache_per_module(dispatcher):
 
 
 _cache_per_module(fuse_faces)
+_cache_per_module(face_spheres)

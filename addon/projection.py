@@ -220,18 +220,18 @@ def _face_groups(surface):
     """Texels grouped by face: (order, start, count, centre (F', 3), radius (F',), normal
     (F', 3)) over the faces that have texels; radius = largest texel distance from the
     centre (+1 mm), for culling whole faces per view."""
+    from .fusion_kernel import face_spheres
+
     xyz, normal, face = surface.xyz, surface.normal, surface.face
-    order = np.argsort(face, kind="stable")
+    order = np.argsort(face, kind="stable")       # texels come sorted by face: ~linear
     sf = face[order]
-    faces_u, start, count = np.unique(sf, return_index=True, return_counts=True)
-    grp = np.repeat(np.arange(len(faces_u)), count)
-    xo = xyz[order]
-    fc = np.stack([np.bincount(grp, weights=xo[:, k], minlength=len(faces_u))
-                   for k in range(3)], 1) / count[:, None]
-    fr = np.zeros(len(faces_u))
-    np.maximum.at(fr, grp, np.linalg.norm(xo - fc[grp], axis=1))
-    fr += 1e-3
-    fn = np.ascontiguousarray(normal[order][start], dtype=np.float64)
+    if len(sf):
+        start = np.flatnonzero(np.r_[True, sf[1:] != sf[:-1]])
+        count = np.diff(np.r_[start, len(sf)])
+    else:
+        start = count = np.zeros(0, np.int64)
+    fc, fr = face_spheres(np.ascontiguousarray(xyz, dtype=np.float64), order, start, count)
+    fn = np.ascontiguousarray(normal[order[start]], dtype=np.float64)
     return order, start, count, fc, fr, fn
 
 
