@@ -357,7 +357,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                 dep = np.empty(P, np.float32)
                 edg = np.empty(P, np.float32)
                 t = time.perf_counter()
-                for js, Ds in _depth_batches(gv, caster, get_num_threads()):
+                for js, Ds in _depth_batches(gv, caster, 4 * get_num_threads()):
                     for j, D in zip(js, Ds):
                         k = grp[j]
                         W, H = views[k].camera.width, views[k].camera.height

@@ -187,9 +187,7 @@ def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: s
         log(f"fusing in {len(tiles)} tiles of {tile_rows} atlas rows")
     fills = {"T": np.nan, "n": 0.0, "std": np.nan, "best": -1.0, "angle": np.nan,
              "gsd": np.nan, "distance": np.nan}
-    channels = {name: np.full((H, W), fills[name], np.float32) for name in CHANNELS}
-    covered = np.zeros((H, W), bool)
-    chart = np.full((H, W), -1, np.int32)
+    channels = covered = chart = None    # allocated after the first tile's fusion (peak)
     stats = [ViewStats() for _ in views]
     g_ref = None if len(tiles) == 1 else reference_gsd(views, atlas.vertices)
     cache = {} if len(tiles) > 1 else None
@@ -212,6 +210,10 @@ def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: s
             for r, c in fs.rejected.items():
                 st.rejected[r] += c
         r, c = surface.rows, surface.cols
+        if channels is None:
+            channels = {name: np.full((H, W), fills[name], np.float32) for name in CHANNELS}
+            covered = np.zeros((H, W), bool)
+            chart = np.full((H, W), -1, np.int32)
         for name in CHANNELS:
             channels[name][r, c] = getattr(fusion, name)
         covered[r, c] = True

@@ -213,6 +213,32 @@ def depth_maps(V, F, view_R, view_C, view_bins, pix_off, grids, starts, orders, 
                             nx_, ny_, nz_, dc, grid, start, order, ab, rays, D, off)
 
 
+_PACKED: dict = {}
+
+
+def _packed_bins(cams):
+    """The bins of several cameras concatenated for the kernel (cached: batches of views
+    of one survey share them): (bin_start, grids, starts, orders, abs, rays)."""
+    key = tuple(hash(c) for c in cams)
+    hit = _PACKED.get(key)
+    if hit is not None and hit[0] == cams:
+        return hit[1]
+    bins = [pixel_bins(c) for c in cams]
+    bin_start = np.zeros((len(bins), 3), np.int64)
+    s0 = s1 = 0
+    for i, b in enumerate(bins):
+        bin_start[i] = (s0, s1, len(b.order))
+        s0 += len(b.start)
+        s1 += len(b.order)
+    packed = (bin_start, np.stack([b.grid for b in bins]),
+              np.concatenate([b.start for b in bins]), np.concatenate([b.order for b in bins]),
+              np.concatenate([b.ab for b in bins]), np.concatenate([b.rays for b in bins]))
+    if len(_PACKED) > 4:
+        _PACKED.clear()
+    _PACKED[key] = (list(cams), packed)
+    return packed
+
+
 def rasterised_depth_maps(views, V, F) -> list[np.ndarray]:
     """(H, W) float64 depth maps of views (all rasterisable), computed in parallel."""
     cams, view_bins = [], []
@@ -224,13 +250,8 @@ def rasterised_depth_maps(views, V, F) -> list[np.ndarray]:
         else:
             cams.append(v.camera)
             view_bins.append(len(cams) - 1)
-    bins = [pixel_bins(c) for c in cams]
-    bin_start = np.zeros((len(bins), 3), np.int64)
-    s0 = s1 = 0
-    for i, b in enumerate(bins):
-        bin_start[i] = (s0, s1, len(b.order))
-        s0 += len(b.start)
-        s1 += len(b.order)
+    packed = _packed_bins(cams)
+    bin_start = packed[0]
     sizes = [v.camera.width * v.camera.height for v in views]
     off = np.zeros(len(views), np.int64)
     off[1:] = np.cumsum(sizes)[:-1]
@@ -238,9 +259,6 @@ def rasterised_depth_maps(views, V, F) -> list[np.ndarray]:
     depth_maps(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, np.int64),
                np.ascontiguousarray([v.R for v in views], dtype=np.float64).reshape(-1, 3, 3),
                np.ascontiguousarray([v.center for v in views], dtype=np.float64).reshape(-1, 3),
-               np.array(view_bins, np.int64), off, np.stack([b.grid for b in bins]),
-               np.concatenate([b.start for b in bins]), np.concatenate([b.order for b in bins]),
-               np.concatenate([b.ab for b in bins]), np.concatenate([b.rays for b in bins]),
-               bin_start, D)
+               np.array(view_bins, np.int64), off, *packed[1:], bin_start, D)
     return [D[o:o + n].reshape(v.camera.height, v.camera.width)
             for o, n, v in zip(off, sizes, views)]
