@@ -33,3 +33,33 @@ def test_demo_is_regenerated_identically(tmp_path):
     assert len(match.paths) == 12 and not match.missing and not match.unused
     img = read_radiometric(next(iter(match.paths.values())))
     assert img.interpretation.units == "centikelvin"
+
+
+def test_readme_demo_command_runs(tmp_path):
+    """The batch part of the README's first command, as written (output folder moved)."""
+    import json
+    import re
+    import subprocess
+
+    from conftest import python_script_cmd
+
+    text = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+    line = next(ln for ln in text.splitlines()
+                if ln.startswith("python3.11 -m venv .venv") and "thermal_batch.py" in ln)
+    batch = line.split("&& ")[-1].split()
+    assert batch[:2] == [".venv/bin/python", "scripts/thermal_batch.py"]
+    args = [str(tmp_path / "demo") if a == "out/demo" else a for a in batch[2:]]
+    assert str(tmp_path / "demo") in args
+    r = subprocess.run(python_script_cmd(os.path.join(ROOT, "scripts", "thermal_batch.py"),
+                                         *args), cwd=ROOT, capture_output=True, text=True,
+                       timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = tmp_path / "demo"
+    named = re.findall(r"`([a-z_]+\.(?:exr|glb|html|json|blend))`",
+                       text.split("It writes into `out/demo/`:")[1].split("\n\n")[0])
+    assert {"temperature.exr", "model.glb", "viewer.html", "report.json", "model.blend"} <= \
+        set(named)
+    for name in named:
+        assert (out / name).exists(), name
+    report = json.loads((out / "report.json").read_text())
+    assert report["coverage"]["fraction"] > 0.9
