@@ -232,7 +232,25 @@ def _face_groups(surface):
         start = count = np.zeros(0, np.int64)
     fc, fr = face_spheres(np.ascontiguousarray(xyz, dtype=np.float64), order, start, count)
     fn = np.ascontiguousarray(normal[order[start]], dtype=np.float64)
-    return order, start, count, fc, fr, fn
+    # visit faces in Morton (Z-curve) order of their centres: neighbouring faces read
+    # neighbouring pixels of each view's maps, so those stay in the CPU caches
+    z = _morton(fc)
+    perm = np.argsort(z, kind="stable")
+    return order, start[perm], count[perm], fc[perm], fr[perm], fn[perm]
+
+
+def _morton(points: np.ndarray, bits: int = 10) -> np.ndarray:
+    """Z-curve codes (int64) of points quantised to 2**bits cells per axis of their box."""
+    if len(points) == 0:
+        return np.zeros(0, np.int64)
+    lo = points.min(axis=0)
+    span = np.maximum(points.max(axis=0) - lo, 1e-12)
+    q = np.minimum(((points - lo) / span * (1 << bits)).astype(np.int64), (1 << bits) - 1)
+    code = np.zeros(len(points), np.int64)
+    for b in range(bits):
+        for a in range(3):
+            code |= ((q[:, a] >> b) & 1) << (3 * b + a)
+    return code
 
 
 def _view_arrays(views):
