@@ -68,7 +68,14 @@ MODEL_PARAMS: dict[str, tuple[str, ...]] = {
     "FISHEYE": ("fx", "fy", "cx", "cy"),
     "EUCM": ("fx", "fy", "cx", "cy", "alpha", "beta"),
     "EQUIRECTANGULAR": ("w", "h"),
+    # not in COLMAP: Agisoft Metashape's frame camera when its skew (B2), K4, P3 or P4 are
+    # used (addon.metashape); p1, p2 in Metashape's order (P1 with r² + 2x²), see _metashape
+    "METASHAPE": ("fx", "fy", "cx", "cy", "skew", "k1", "k2", "k3", "k4", "p1", "p2", "p3",
+                  "p4"),
 }
+
+#: Models of ours that pycolmap does not have (no to_pycolmap, no COLMAP files).
+EXTRA_MODELS = frozenset({"METASHAPE"})
 
 #: Models whose lens maps the off-axis angle theta (not tan theta) to the image.
 FISHEYE_MODELS = frozenset({
@@ -153,6 +160,35 @@ def _dist_full_opencv(extra, u, v, jac=False):
     drad = (dnum * den - num * dden) / (den * den)
     rj = _radial_jac(u, v, rad, drad)
     return du, dv, tuple(a + b for a, b in zip(rj, tj))
+
+
+def _metashape_distort(extra, x, y):
+    """Metashape's distortion of normalised (x, y): (x', y') with extra = (skew, K1..K4,
+    P1..P4):  x' = x (1 + K1 r² + K2 r⁴ + K3 r⁶ + K4 r⁸) + (P1 (r² + 2x²) + 2 P2 x y)
+    (1 + P3 r² + P4 r⁴),  y' = y (...) + (P2 (r² + 2y²) + 2 P1 x y) (1 + P3 r² + P4 r⁴)."""
+    k1, k2, k3, k4, p1, p2, p3, p4 = (float(e) for e in extra[1:9])
+    r2 = x * x + y * y
+    rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * (k3 + r2 * k4)))
+    tan = 1.0 + r2 * (p3 + r2 * p4)
+    xd = x * rad + (p1 * (r2 + 2.0 * x * x) + 2.0 * p2 * x * y) * tan
+    yd = y * rad + (p2 * (r2 + 2.0 * y * y) + 2.0 * p1 * x * y) * tan
+    return xd, yd
+
+
+def _dist_metashape(extra, u, v, jac=False):
+    """(x' - x, y' - y) for the iterative undistortion; Jacobian by central differences
+    (Newton then still converges to the exact root: the residual is exact)."""
+    xd, yd = _metashape_distort(extra, u, v)
+    if not jac:
+        return xd - u, yd - v
+    h = 1e-7 * np.maximum(1.0, np.abs(u) + np.abs(v))
+    xa, ya = _metashape_distort(extra, u + h, v)
+    xb, yb = _metashape_distort(extra, u - h, v)
+    xc, yc = _metashape_distort(extra, u, v + h)
+    xe, ye = _metashape_distort(extra, u, v - h)
+    inv = 0.5 / h
+    return xd - u, yd - v, ((xa - xb) * inv - 1.0, (xc - xe) * inv,
+                            (ya - yb) * inv, (yc - ye) * inv - 1.0)
 
 
 def _dist_thin_prism(extra, u, v, jac=False):
@@ -474,6 +510,12 @@ class CameraModel:
                 x, y = self._equirect_img_from_cam(u, v, w)
             elif m in ("SIMPLE_DIVISION", "DIVISION"):
                 x, y = self._division_img_from_cam(u, v, w)
+            elif m == "METASHAPE":
+                front = w >= _EPS
+                xd, yd = _metashape_distort(self.extra_params, np.where(front, u / w, np.nan),
+                                            np.where(front, v / w, np.nan))
+                x = self.fx * xd + float(self.params[4]) * yd + self.cx
+                y = self.fy * yd + self.cy
             elif m == "EUCM":
                 x, y = self._eucm_img_from_cam(u, v, w, allow_behind)
             elif m == "FOV":
@@ -620,6 +662,10 @@ class CameraModel:
                 mx, my, mz = self._eucm_m(px)
                 mz = np.where(mz >= _EPS, mz, np.nan)
                 u, v = mx / mz, my / mz
+            elif m == "METASHAPE":
+                yd = (px[:, 1] - self.cy) / self.fy
+                xd = (px[:, 0] - self.cx - float(self.params[4]) * yd) / self.fx
+                u, v = _iterative_undistortion(_dist_metashape, self.extra_params, xd, yd)
             elif m in _DISTORTION:
                 u, v = self._lift(px)
                 dist = _DISTORTION[m]
@@ -707,6 +753,10 @@ class CameraModel:
         """Return an equivalent ``pycolmap.Camera`` (pycolmap imported lazily)."""
         import pycolmap
 
+        if self.model in EXTRA_MODELS:
+            raise SurveyError(f"the {self.model} camera model has no COLMAP equivalent.",
+                              hint="Export this camera in its own format, or recalibrate "
+                                   "without the terms COLMAP lacks (skew B2, K4, P3, P4).")
         return pycolmap.Camera(model=self.model, width=int(self.width),
                                height=int(self.height),
                                params=np.array(self.params, dtype=np.float64),

@@ -3,8 +3,8 @@
 Conventions (Agisoft Metashape User Manual, Appendix "Camera models", frame cameras):
 
     x = X/Z, y = Y/Z, r^2 = x^2 + y^2
-    x' = x (1 + K1 r^2 + K2 r^4 + K3 r^6 + K4 r^8) + P1 (r^2 + 2 x^2) + 2 P2 x y
-    y' = y (1 + K1 r^2 + K2 r^4 + K3 r^6 + K4 r^8) + P2 (r^2 + 2 y^2) + 2 P1 x y
+    x' = x (1 + K1 r^2 + K2 r^4 + K3 r^6 + K4 r^8) + (P1 (r^2 + 2 x^2) + 2 P2 x y) (1 + P3 r^2 + P4 r^4)
+    y' = y (1 + K1 r^2 + K2 r^4 + K3 r^6 + K4 r^8) + (P2 (r^2 + 2 y^2) + 2 P1 x y) (1 + P3 r^2 + P4 r^4)
     u  = w/2 + cx + x' (f + B1) + y' B2
     v  = h/2 + cy + y' f
 
@@ -18,7 +18,9 @@ Conventions (Agisoft Metashape User Manual, Appendix "Camera models", frame came
   maps chunk coordinates to the project frame: world = s * R @ chunk + t.
 
 With B2 = K4 = P3 = P4 = 0 the model is exactly COLMAP's OPENCV (K3 = 0) or FULL_OPENCV
-(K3 != 0, k4..k6 = 0) with fx = f + B1, fy = f; other terms raise SurveyError.
+(K3 != 0, k4..k6 = 0) with fx = f + B1, fy = f, and comes in as that (COLMAP-compatible).
+Otherwise it comes in as our METASHAPE model (addon.camera_models: fx = f + B1, fy = f,
+skew = B2, K1..K4, P1..P4 in Metashape's order), which has no COLMAP equivalent.
 """
 
 from __future__ import annotations
@@ -183,18 +185,20 @@ def calibration_to_camera(cal: dict, path=None, name: str = "") -> CameraModel:
         raise SurveyError(f"{who} uses the {cal['type']!r} camera type; only 'frame' "
                           "(pinhole) cameras are supported.", path, line,
                           "Convert the images to frame cameras or export undistorted images.")
-    bad = [t.upper() for t in ("b2", "k4", "p3", "p4") if cal.get(t, 0.0) != 0.0]
-    if bad:
-        raise SurveyError(f"{who} uses {', '.join(bad)}, which have no COLMAP equivalent "
-                          "(not supported yet).", path, line,
-                          "Re-run the calibration with those terms fixed to 0 in Metashape, "
-                          "or export undistorted images.")
+    beyond_colmap = any(cal.get(t, 0.0) != 0.0 for t in ("b2", "k4", "p3", "p4"))
     if cal.get("width") is None or cal.get("f", 0.0) <= 0:
         raise SurveyError(f"{who} has no focal length or image resolution.", path, line,
                           "Align the photos in Metashape before exporting the cameras.")
     f = cal["f"]
     fx, fy = f + cal.get("b1", 0.0), f
     cx, cy = cal["width"] / 2.0 + cal["cx"], cal["height"] / 2.0 + cal["cy"]
+    if beyond_colmap:
+        cam = CameraModel("METASHAPE", cal["width"], cal["height"],
+                          [fx, fy, cx, cy, cal.get("b2", 0.0)]
+                          + [cal.get(t, 0.0) for t in ("k1", "k2", "k3", "k4", "p1", "p2",
+                                                       "p3", "p4")])
+        cam.validate(path, line, name)
+        return cam
     # Metashape P1 pairs with (r^2 + 2x^2) like COLMAP's p2: swap.
     p1, p2 = cal["p2"], cal["p1"]
     if cal.get("k3", 0.0) != 0.0:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from addon.camera_models import (FISHEYE_MODELS, MODEL_PARAMS, CameraModel,
+from addon.camera_models import (EXTRA_MODELS, FISHEYE_MODELS, MODEL_PARAMS, CameraModel,
                                  radial_model_from_bundler)
 from addon.errors import SurveyError
 
@@ -39,6 +39,9 @@ PARAMS = {
     "FISHEYE": [212.3, 209.1, 323.4, 258.1],
     "EUCM": [260.2, 257.6, 323.4, 258.1, 0.6, 1.1],
     "EQUIRECTANGULAR": [1024.0, 512.0],
+    # ours, not pycolmap's (tested against Agisoft's formula in tests/test_metashape.py)
+    "METASHAPE": [773.2, 770.0, 312.6, 257.75, 0.9, -0.04, 0.37, -0.2, 0.08, -6.4e-4, 9.3e-5,
+                  0.03, -0.01],
 }
 SIZE = {"EQUIRECTANGULAR": (1024, 512)}
 # Half-angle (degrees) of the cone sampled for "inside the field of view".
@@ -85,8 +88,8 @@ def test_every_pycolmap_model_is_implemented():
     names = MODELS
     missing = sorted(set(names) - set(MODEL_PARAMS))
     assert not missing, f"camera models in pycolmap but not in addon.camera_models: {missing}"
-    assert not set(MODEL_PARAMS) - set(names)
-    assert set(PARAMS) == set(names), "every model needs test parameters"
+    assert not set(MODEL_PARAMS) - set(names) - EXTRA_MODELS
+    assert set(PARAMS) == set(names) | EXTRA_MODELS, "every model needs test parameters"
     for name in names:
         ref = pycolmap.Camera.create_from_model_name(1, name, 100.0, W, H)
         info = tuple(s.strip() for s in ref.params_info.split(","))

@@ -127,12 +127,43 @@ def test_p1_p2_order_matters(tmp_path):
     np.testing.assert_allclose(px, [50 + 50.75, 50.0], atol=1e-9)
 
 
-def test_unsupported_terms(tmp_path):
-    base = dict(width=100, height=100, f=100.0, cx=0, cy=0, b1=0, b2=0, k1=0, k2=0, k3=0,
-                k4=0, p1=0, p2=0, p3=0, p4=0)
-    for term in ("b2", "k4"):
-        with pytest.raises(SurveyError, match=term.upper()):
-            calibration_to_camera(dict(base, **{term: 0.1}))
+def _metashape_pixel(cal, P):
+    """Agisoft's frame-camera formula, written out (camera-frame points P (N, 3))."""
+    x, y = P[:, 0] / P[:, 2], P[:, 1] / P[:, 2]
+    r2 = x * x + y * y
+    rad = 1 + cal["k1"] * r2 + cal["k2"] * r2 ** 2 + cal["k3"] * r2 ** 3 + cal["k4"] * r2 ** 4
+    tan = 1 + cal["p3"] * r2 + cal["p4"] * r2 ** 2
+    xd = x * rad + (cal["p1"] * (r2 + 2 * x * x) + 2 * cal["p2"] * x * y) * tan
+    yd = y * rad + (cal["p2"] * (r2 + 2 * y * y) + 2 * cal["p1"] * x * y) * tan
+    u = cal["width"] * 0.5 + cal["cx"] + xd * cal["f"] + xd * cal["b1"] + yd * cal["b2"]
+    v = cal["height"] * 0.5 + cal["cy"] + yd * cal["f"]
+    return np.stack([u, v], 1)
+
+
+def test_terms_beyond_colmap_use_the_metashape_model(tmp_path):
+    """B2 (skew), K4, P3, P4: no COLMAP model has them; they come in as METASHAPE, which
+    projects exactly as Agisoft's formula and unprojects back (rays, Blender backgrounds)."""
+    cal = dict(width=640, height=512, f=770.0, cx=-7.4, cy=1.75, b1=3.2, b2=0.9, k1=-0.04,
+               k2=0.37, k3=-0.2, k4=0.08, p1=-6.4e-3, p2=9.3e-4, p3=0.5, p4=-0.4)
+    cam = calibration_to_camera(cal)
+    assert cam.model == "METASHAPE"
+    rng = np.random.default_rng(3)
+    P = np.c_[rng.uniform(-0.38, 0.38, (2000, 2)), np.ones(2000)] * rng.uniform(1, 60, (2000, 1))
+    np.testing.assert_allclose(cam.img_from_cam(P), _metashape_pixel(cal, P), atol=1e-9)
+    d = P / np.linalg.norm(P, axis=1, keepdims=True)
+    np.testing.assert_allclose(cam.rays(_metashape_pixel(cal, P)), d, atol=1e-9)
+    # each term matters (so the test can fail)
+    for t in ("b2", "k4", "p3", "p4"):
+        off = _metashape_pixel(dict(cal, **{t: 0.0}), P)
+        assert np.abs(off - cam.img_from_cam(P)).max() > 1e-3, t   # >> the 1e-9 above
+    # without those terms it stays COLMAP's OPENCV / FULL_OPENCV
+    plain = calibration_to_camera(dict(cal, b2=0.0, k4=0.0, p3=0.0, p4=0.0))
+    assert plain.model == "FULL_OPENCV"
+    np.testing.assert_allclose(plain.img_from_cam(P),
+                               _metashape_pixel(dict(cal, b2=0.0, k4=0.0, p3=0.0, p4=0.0), P),
+                               atol=1e-9)
+    with pytest.raises(SurveyError, match="no COLMAP equivalent"):
+        cam.to_pycolmap()
 
 
 def test_bad_input(tmp_path):
