@@ -532,8 +532,13 @@ def read_ply(path) -> tuple[np.ndarray, dict, dict]:
     array in its file type} for the other properties, header {"format", "comments",
     "properties": [(type, name)]})."""
     path = os.fspath(path)
-    with open(path, "rb") as f:
-        data = f.read()
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as err:
+        raise SurveyError(f"cannot read the point cloud ({err.strerror or err}).", path,
+                          hint="Give an existing PLY file (e.g. exported from CloudCompare "
+                               "or Metashape).") from err
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
         raise SurveyError("this is not a PLY file (no 'ply' / 'end_header').", path,

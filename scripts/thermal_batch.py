@@ -515,6 +515,9 @@ def _project(ext, args, network, objs, coll, out, extra_report=None, points=None
         (["viewer.html"] if args.viewer else []) + \
         (["ortho.tif", "ortho.png"] if args.ortho else []) + \
         (["points.ply"] if args.points is not None else [])
+    if args.points:
+        pc = import_module(ext.__name__ + ".addon.pointcloud")
+        pc.read_ply(args.points)        # a bad --points cloud fails now, not after the run
     for n in names:
         if os.path.exists(os.path.join(out, n)) and not args.overwrite:
             raise texturing.SurveyError("the output already exists.", os.path.join(out, n),

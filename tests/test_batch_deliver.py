@@ -81,3 +81,16 @@ def test_viewer_and_survey_date(job):
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert r.returncode == 2 and "already exists" in r.stderr
     assert (out / "ortho.tif").read_bytes() == before
+
+
+def test_bad_points_cloud_fails_before_the_run(job, tmp_path):
+    paths = job[0]
+    out = tmp_path / "job2"
+    cmd = python_script_cmd(
+        os.path.join(ROOT, "scripts", "thermal_batch.py"), "--cameras", paths["sparse"],
+        "--images", paths["colmap_celsius"], "--mesh", paths["mesh"], "--out", str(out),
+        "--points", str(tmp_path / "missing.ply"))
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 2 and "missing.ply" in r.stderr and "point cloud" in r.stderr
+    assert "Traceback" not in r.stderr and "projection" not in r.stderr
+    assert not (out / "temperature.exr").exists()

@@ -303,3 +303,11 @@ def test_samples_to_ply(tmp_path, box):
     bx, bf, _ = PC.read_ply(path)
     assert len(bx) == len(V)
     np.testing.assert_array_equal(bf["temperature"], s.temperature.astype(np.float32))
+
+
+def test_read_ply_missing_file_names_it(tmp_path):
+    from addon.errors import SurveyError
+
+    path = tmp_path / "nowhere.ply"
+    with pytest.raises(SurveyError, match="nowhere.ply"):
+        PC.read_ply(str(path))
