@@ -111,6 +111,21 @@ class View:
         return o, d
 
 
+def unique_cameras(views) -> tuple[list, list[int]]:
+    """The distinct camera models of views (by value, in first-use order) and each view's
+    index into them: per-camera work (lens tables, pixel rays) is done once."""
+    cams, index = [], []
+    for v in views:
+        for ci, c in enumerate(cams):
+            if c == v.camera:
+                index.append(ci)
+                break
+        else:
+            cams.append(v.camera)
+            index.append(len(cams) - 1)
+    return cams, index
+
+
 @dataclass
 class CameraNetwork:
     """A survey: registered views, optional sparse points, and what the reader noticed."""

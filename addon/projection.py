@@ -256,16 +256,9 @@ def _morton(points: np.ndarray, bits: int = 10) -> np.ndarray:
 def _view_arrays(views):
     """Per-view pose/intrinsics arrays and per-camera lens tables for the kernel."""
     from .lens_table import lens_table
+    from .network import unique_cameras
 
-    cams, view_cam = [], []
-    for v in views:
-        for ci, c in enumerate(cams):
-            if c == v.camera:
-                view_cam.append(ci)
-                break
-        else:
-            cams.append(v.camera)
-            view_cam.append(len(cams) - 1)
+    cams, view_cam = unique_cameras(views)
     tables = [lens_table(c) for c in cams]
     n = max(t[2].shape[0] for t in tables)
     cam_table = np.full((len(cams), n, n, 2), np.nan)

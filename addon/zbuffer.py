@@ -241,15 +241,9 @@ def _packed_bins(cams):
 
 def rasterised_depth_maps(views, V, F) -> list[np.ndarray]:
     """(H, W) float64 depth maps of views (all rasterisable), computed in parallel."""
-    cams, view_bins = [], []
-    for v in views:
-        for ci, c in enumerate(cams):
-            if c == v.camera:
-                view_bins.append(ci)
-                break
-        else:
-            cams.append(v.camera)
-            view_bins.append(len(cams) - 1)
+    from .network import unique_cameras
+
+    cams, view_bins = unique_cameras(views)
     packed = _packed_bins(cams)
     bin_start = packed[0]
     sizes = [v.camera.width * v.camera.height for v in views]
