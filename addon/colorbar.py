@@ -352,14 +352,6 @@ def write_legend_png(path: str | os.PathLike, vmin: float, vmax: float, palette:
     if os.path.exists(path) and not overwrite:
         raise SurveyError("legend file already exists.", path,
                           hint="Choose another name or allow overwriting.")
-    img = legend_image(vmin, vmax, palette, **kwargs)
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGBA2BGRA))
-    if not ok:
-        raise SurveyError("could not encode the legend as PNG.", path)
-    try:
-        with open(path, "wb") as f:
-            f.write(buf.tobytes())
-    except OSError as e:
-        raise SurveyError(f"cannot write legend: {e.strerror or e}.", path,
-                          hint="Check that the folder exists and is writable.") from None
-    return path
+    from .pngfile import write_png
+
+    return write_png(path, legend_image(vmin, vmax, palette, **kwargs), what="the legend")

@@ -481,18 +481,10 @@ def write_ortho_png(path, ortho: Ortho, palette: str = "iron", vmin: float | Non
                     vmax: float | None = None, overwrite: bool = False, **kwargs) -> dict:
     """Write ``ortho_png_image(ortho, palette, vmin, vmax, **kwargs)`` as an RGBA PNG (refuses
     to replace a file unless ``overwrite``). Returns its layout info with "path"."""
-    import cv2
-
     path = _check_new(path, overwrite)
+    from .pngfile import write_png
+
     img, info = ortho_png_image(ortho, palette, vmin, vmax, **kwargs)
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGBA2BGRA))
-    if not ok:
-        raise SurveyError("could not encode the orthophoto as PNG.", path)
-    try:
-        with open(path, "wb") as f:
-            f.write(buf.tobytes())
-    except OSError as e:
-        raise SurveyError(f"cannot write the orthophoto PNG: {e.strerror or e}.", path,
-                          hint="Check that the folder is writable.") from None
+    write_png(path, img, what="the orthophoto PNG")
     info["path"] = path
     return info

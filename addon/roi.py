@@ -688,9 +688,6 @@ def profile_png(path, profile, title: str = "", units: str = "°C", overwrite: b
     img[yc:yc + h, 5:5 + strip.shape[1]] = strip[:h]
     if title:
         _text(img, title, ((Wd - _text_width(title, 0.6)) // 2, 28), 0.6)
-    ok_enc, buf = cv2.imencode(".png", img)
-    if not ok_enc:
-        raise SurveyError("the profile plot could not be encoded as PNG.", path)
-    with open(path, "wb") as f:
-        f.write(buf.tobytes())
-    return path
+    from .pngfile import write_png
+
+    return write_png(path, img, rgb=False, what="the profile plot")

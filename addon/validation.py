@@ -570,12 +570,9 @@ def scatter_image(stats: dict, rows: list, panel: int = 440) -> np.ndarray:
 
 
 def _png_bytes(stats, rows) -> bytes:
-    import cv2
+    from .pngfile import encode_png
 
-    ok, buf = cv2.imencode(".png", scatter_image(stats, rows))
-    if not ok:
-        raise SurveyError("could not encode the scatter plot as PNG.")
-    return buf.tobytes()
+    return encode_png(scatter_image(stats, rows), rgb=False, what="the scatter plot")
 
 
 #: the overwrite refusal's default hint (the batch script's wording)
