@@ -31,9 +31,11 @@ Z_NEAR = 1e-9   # camera-frame z of the clipping plane (world units)
 class PixelBins:
     """The pixel rays of one camera, binned by their normalised coordinates.
 
-    rays (P, 3) unit camera-frame rays of pixel centres (row-major pixel index p = i*W + j;
-    NaN rows have none); ab (P, 2) their normalised coordinates; cells of size (hx, hy) from
-    (x0, y0), nx * ny of them; pixel indices of cell c are order[start[c]:start[c+1]]."""
+    Pixel p = i*W + j (row-major) has the unit camera-frame ray of its centre and that ray's
+    normalised coordinates (a, b) = (x/z, y/z); cells of size (hx, hy) from (x0, y0), nx * ny
+    of them, row-major; pix (P, 5) = (a, b, ray x, y, z) of the pixels sorted by cell, pixel
+    order[q] at row q, cell c's pixels at rows start[c]:start[c+1] (zero rows for pixels
+    without a ray, after the last cell)."""
 
     def __init__(self, camera):
         from .projection import pixel_rays
@@ -52,8 +54,10 @@ class PixelBins:
         cell = np.where(ok, cy * nx + cx, nx * ny)        # no-ray pixels: a cell past the end
         order = np.argsort(cell, kind="stable")
         start = np.searchsorted(cell[order], np.arange(nx * ny + 1))
-        self.rays = np.ascontiguousarray(np.where(ok[:, None], rays, 0.0))
-        self.ab = np.ascontiguousarray(np.where(ok[:, None], ab, 0.0))
+        rays = np.where(ok[:, None], rays, 0.0)
+        ab = np.where(ok[:, None], ab, 0.0)
+        # per pixel in cell order: a, b, ray x, y, z (a row of cells is one run of rows)
+        self.pix = np.ascontiguousarray(np.concatenate([ab, rays], axis=1)[order])
         self.order = order.astype(np.int64)
         self.start = start.astype(np.int64)
         self.grid = np.array([lo[0], lo[1], h[0], h[1], nx, ny], np.float64)
@@ -79,10 +83,9 @@ def can_rasterise(camera) -> bool:
 
 
 @njit(inline="always", error_model="numpy")
-def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, order, ab, rays, D,
-                off):
+def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl):
     """Rasterise one projected triangle (a, b, c in normalised coordinates) whose plane in
-    the camera frame is n · P = dc into depth buffer D[off:]."""
+    the camera frame is n · P = dc into the cell-ordered depth buffer Dl."""
     area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
     if area == 0.0:
         return
@@ -100,33 +103,31 @@ def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, order, a
     i1 = min(i1, gnx - 1)
     j1 = min(j1, gny - 1)
     for j in range(j0, j1 + 1):
-        for i in range(i0, i1 + 1):
-            c = j * gnx + i
-            for q in range(start[c], start[c + 1]):
-                p = order[q]
-                px = ab[p, 0]
-                py = ab[p, 1]
-                # inclusive edge tests (both triangles of a shared edge claim it: no cracks)
-                e0 = s * ((bx - ax) * (py - ay) - (by - ay) * (px - ax))
-                e1 = s * ((cx - bx) * (py - by) - (cy - by) * (px - bx))
-                e2 = s * ((ax - cx) * (py - cy) - (ay - cy) * (px - cx))
-                if e0 < 0.0 or e1 < 0.0 or e2 < 0.0:
-                    continue
-                den = nx_ * rays[p, 0] + ny_ * rays[p, 1] + nz_ * rays[p, 2]
-                if den == 0.0:
-                    continue
-                t = dc / den
-                if t > 0.0 and t < D[off + p]:
-                    D[off + p] = t
+        # the pixels of cells i0..i1 of cell row j are one run
+        for q in range(start[j * gnx + i0], start[j * gnx + i1 + 1]):
+            px = pix[q, 0]
+            py = pix[q, 1]
+            # inclusive edge tests (both triangles of a shared edge claim it: no cracks)
+            e0 = s * ((bx - ax) * (py - ay) - (by - ay) * (px - ax))
+            e1 = s * ((cx - bx) * (py - by) - (cy - by) * (px - bx))
+            e2 = s * ((ax - cx) * (py - cy) - (ay - cy) * (px - cx))
+            if e0 < 0.0 or e1 < 0.0 or e2 < 0.0:
+                continue
+            den = nx_ * pix[q, 2] + ny_ * pix[q, 3] + nz_ * pix[q, 4]
+            if den == 0.0:
+                continue
+            t = dc / den
+            if t > 0.0 and t < Dl[q]:
+                Dl[q] = t
 
 
 @njit(parallel=True, error_model="numpy")
-def depth_maps(V, F, view_R, view_C, view_bins, pix_off, grids, starts, orders, abs_, rays_,
+def depth_maps(V, F, view_R, view_C, view_bins, pix_off, grids, starts, orders, pixs,
                bin_start, D):
     """Depth maps of several views into D (float64, inf-initialised, view k at pix_off[k]).
 
     ``view_bins[k]`` selects the view's camera bins; the bins of camera b are
-    grids[b], starts[bin_start[b, 0]:...], orders/abs_/rays_[bin_start[b, 1]:...]."""
+    grids[b], starts[bin_start[b, 0]:...], orders/pixs[bin_start[b, 1]:...]."""
     nv = view_R.shape[0]
     nvert = V.shape[0]
     for k in prange(nv):
@@ -138,8 +139,8 @@ def depth_maps(V, F, view_R, view_C, view_bins, pix_off, grids, starts, orders, 
         start = starts[bin_start[b, 0]:bin_start[b, 0] + ncell]
         npx = bin_start[b, 2]
         order = orders[bin_start[b, 1]:bin_start[b, 1] + npx]
-        ab = abs_[bin_start[b, 1]:bin_start[b, 1] + npx]
-        rays = rays_[bin_start[b, 1]:bin_start[b, 1] + npx]
+        pix = pixs[bin_start[b, 1]:bin_start[b, 1] + npx]
+        Dl = np.full(npx, np.inf)
         off = pix_off[k]
         gx0, gy0 = grid[0], grid[1]
         gx1 = gx0 + grid[2] * grid[4]
@@ -185,7 +186,7 @@ def depth_maps(V, F, view_R, view_C, view_bins, pix_off, grids, starts, orders, 
             dc = nx_ * P[a, 0] + ny_ * P[a, 1] + nz_ * P[a, 2]
             if front:
                 _raster_tri(A[a, 0], A[a, 1], A[bb, 0], A[bb, 1], A[c, 0], A[c, 1],
-                            nx_, ny_, nz_, dc, grid, start, order, ab, rays, D, off)
+                            nx_, ny_, nz_, dc, grid, start, pix, Dl)
                 continue
             # clip against z = Z_NEAR (Sutherland-Hodgman), then fan
             m = 0
@@ -210,7 +211,58 @@ def depth_maps(V, F, view_R, view_C, view_bins, pix_off, grids, starts, orders, 
                 _raster_tri(poly[0, 0] / poly[0, 2], poly[0, 1] / poly[0, 2],
                             poly[q, 0] / poly[q, 2], poly[q, 1] / poly[q, 2],
                             poly[q + 1, 0] / poly[q + 1, 2], poly[q + 1, 1] / poly[q + 1, 2],
-                            nx_, ny_, nz_, dc, grid, start, order, ab, rays, D, off)
+                            nx_, ny_, nz_, dc, grid, start, pix, Dl)
+        for q in range(npx):
+            D[off + order[q]] = Dl[q]
+
+
+@njit(nogil=True, error_model="numpy")
+def edge_source(D, rel):
+    """uint8 (H, W) image for cv2.distanceTransform: 0 at depth-edge pixels, 255 elsewhere.
+
+    The same pixels as addon.projection.depth_edges: misses (inf/NaN), and both pixels of
+    every 4-neighbour pair with a hit next to a miss or a relative jump > rel
+    (|a - b| > rel min(a, b))."""
+    H, W = D.shape
+    out = np.full((H, W), 255, np.uint8)
+    for i in range(H):
+        for j in range(W):
+            a = D[i, j]
+            ma = not math.isfinite(a)
+            if ma:
+                out[i, j] = 0
+            if j + 1 < W:
+                b = D[i, j + 1]
+                mb = not math.isfinite(b)
+                if ma != mb or (not ma and not mb and abs(a - b) > rel * min(a, b)):
+                    out[i, j] = 0
+                    out[i, j + 1] = 0
+            if i + 1 < H:
+                b = D[i + 1, j]
+                mb = not math.isfinite(b)
+                if ma != mb or (not ma and not mb and abs(a - b) > rel * min(a, b)):
+                    out[i, j] = 0
+                    out[i + 1, j] = 0
+    return out
+
+
+def edge_distances(Ds, rel: float) -> list[np.ndarray]:
+    """addon.projection.edge_distance(depth_edges(D, rel)) of each depth map, the maps in
+    parallel threads (numba and OpenCV release the GIL)."""
+    import cv2
+    from concurrent.futures import ThreadPoolExecutor
+    from numba import get_num_threads
+
+    def one(D):
+        src = edge_source(np.ascontiguousarray(D, dtype=np.float64), float(rel))
+        if src.all():
+            return np.full(src.shape, 1e6, np.float32)
+        return cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+
+    if len(Ds) <= 1:
+        return [one(D) for D in Ds]
+    with ThreadPoolExecutor(max(1, min(get_num_threads(), len(Ds)))) as ex:
+        return list(ex.map(one, Ds))
 
 
 _PACKED: dict = {}
@@ -218,7 +270,7 @@ _PACKED: dict = {}
 
 def _packed_bins(cams):
     """The bins of several cameras concatenated for the kernel (cached: batches of views
-    of one survey share them): (bin_start, grids, starts, orders, abs, rays)."""
+    of one survey share them): (bin_start, grids, starts, orders, pixs)."""
     key = tuple(hash(c) for c in cams)
     hit = _PACKED.get(key)
     if hit is not None and hit[0] == cams:
@@ -232,7 +284,7 @@ def _packed_bins(cams):
         s1 += len(b.order)
     packed = (bin_start, np.stack([b.grid for b in bins]),
               np.concatenate([b.start for b in bins]), np.concatenate([b.order for b in bins]),
-              np.concatenate([b.ab for b in bins]), np.concatenate([b.rays for b in bins]))
+              np.concatenate([b.pix for b in bins]))
     if len(_PACKED) > 4:
         _PACKED.clear()
     _PACKED[key] = (list(cams), packed)
@@ -256,3 +308,13 @@ def rasterised_depth_maps(views, V, F) -> list[np.ndarray]:
                np.array(view_bins, np.int64), off, *packed[1:], bin_start, D)
     return [D[o:o + n].reshape(v.camera.height, v.camera.width)
             for o, n, v in zip(off, sizes, views)]
+
+
+def _cached():
+    from .fusion_kernel import _cache_per_module
+
+    for fn in (depth_maps, edge_source):
+        _cache_per_module(fn)
+
+
+_cached()
