@@ -7,9 +7,10 @@ so threads never share a texel and memory is a few arrays per texel. Views are c
 face first (front-facing within the angle limit, inside the view's cone, both with slack
 for the face's extent).
 
-Per-view data come flattened: ``maps`` (3, P) float32 holds each view's image (°C, NaN =
-unusable), depth map (metres along the pixel-centre ray, inf = miss) and depth-edge
-distance (px), row-major, view k's pixels at ``pix_off[k]``. Lens models are tables
+Per-view data come flattened: ``maps`` (P, 3) float32 holds, per pixel, each view's image
+(°C, NaN = unusable), depth map (metres along the pixel-centre ray, inf = miss) and
+depth-edge distance (px) side by side (one cache line serves all three), row-major, view
+k's pixels from ``pix_off[k]``. Lens models are tables
 (addon.lens_table). Pixel convention: COLMAP (pixel (j, i) has its centre at
 (j + 0.5, i + 0.5)).
 
@@ -77,8 +78,9 @@ def _lens(kind, meta, table, c, x, y, z):
 
 
 @njit(inline="always", error_model="numpy", fastmath=_FAST)
-def _bilinear(m, off, W, H, u, v):
-    """Bilinear sample of map row m at (u, v); NaN if outside or any of the 4 is NaN."""
+def _bilinear(m, ch, off, W, H, u, v):
+    """Bilinear sample of channel ch of the maps at (u, v); NaN if outside or any of the 4
+    is NaN."""
     x = u - 0.5
     y = v - 0.5
     if not (x >= 0.0 and y >= 0.0):
@@ -90,22 +92,22 @@ def _bilinear(m, off, W, H, u, v):
     fx = x - x0
     fy = y - y0
     p = off + y0 * W + x0
-    a = np.float64(m[p])
-    b = np.float64(m[p + 1])
-    c = np.float64(m[p + W])
-    d = np.float64(m[p + W + 1])
+    a = np.float64(m[p, ch])
+    b = np.float64(m[p + 1, ch])
+    c = np.float64(m[p + W, ch])
+    d = np.float64(m[p + W + 1, ch])
     return (a * (1 - fx) * (1 - fy) + b * fx * (1 - fy) + c * (1 - fx) * fy + d * fx * fy)
 
 
 @njit(inline="always", error_model="numpy", fastmath=_FAST)
-def _nearest(m, off, W, H, u, v):
+def _nearest(m, ch, off, W, H, u, v):
     if not (u >= 0.0 and v >= 0.0):
         return math.nan
     j = int(u)
     i = int(v)
     if j >= W or i >= H:
         return math.nan
-    return np.float64(m[off + i * W + j])
+    return np.float64(m[off + i * W + j, ch])
 
 
 @njit(parallel=True, error_model="numpy")
@@ -153,19 +155,29 @@ def kernel_meta(cam_meta, n):
     return meta
 
 
+CHUNK = 64   # texels of a face processed together, view by view (their samples of one
+#              view read the same few cache lines of that view's maps)
+
+
 @njit(parallel=True, error_model="numpy", fastmath=_FAST)
 def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, normal,
-               view_R, view_t, view_C, view_f, view_wh, view_cam, pix_off, images, depth,
-               edge, cam_kind, cam_meta, cam_table,
+               view_R, view_t, view_C, view_f, view_wh, view_cam, pix_off, maps,
+               cam_kind, cam_meta, cam_table,
                max_angle_cos, border_margin, border_ramp, edge_margin, edge_ramp,
                depth_tol_rel, bilinear, g_ref, view_base,
                acc, best, best_view, want_median, med, counters):
     """Fuse the texels of faces ``face_start[f] .. + face_count[f]`` (indices into
     ``order``, which lists texel indices grouped by face) over all views given.
 
+    ``maps`` (P, 3) float32: per pixel the image (°C), depth (m) and depth-edge distance
+    (px), view k's pixels (row-major) from ``pix_off[k]``.
     ``counters`` (n_blocks, n_views, N_COUNTERS) int64; faces are split into n_blocks
     contiguous blocks, one per parallel task. ``view_base`` is added to view indices stored
-    in ``best_view`` (views fused in groups)."""
+    in ``best_view`` (views fused in groups).
+
+    A face's texels go in chunks of CHUNK; within a chunk the views are the outer loop, so
+    one view's maps stay in the L1 cache for the chunk, while each texel still sums its
+    samples in view order (the same floating-point sums as texel by texel)."""
     n_faces = face_start.shape[0]
     n_views = view_R.shape[0]
     cone = np.empty((n_views, 2))
@@ -184,7 +196,13 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, norma
     per = (n_faces + n_blocks - 1) // n_blocks
     for blk in prange(n_blocks):
         cand = np.empty(n_views, np.int64)
-        samples = np.empty(n_views if want_median else 1, np.float64)
+        samples = np.empty((CHUNK, n_views if want_median else 1), np.float64)
+        X = np.empty((CHUNK, 3))
+        N = np.empty((CHUNK, 3))
+        la = np.empty((CHUNK, 4))          # sum w, sum w T, sum w T², n
+        lb = np.empty((CHUNK, 5))          # best w, T, cos, distance of this call
+        lk = np.empty(CHUNK, np.int64)     # best view of this call, -1 if none
+        lns = np.empty(CHUNK, np.int64)
         cnt = counters[blk]
         for f in range(blk * per, min((blk + 1) * per, n_faces)):
             # --- views that may see some of this face
@@ -226,100 +244,145 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, norma
             t1 = t0 + face_count[f]
             for c in range(nc):
                 cnt[cand[c], C_CAND] += t1 - t0
-            # --- every texel of the face against those views
-            for q in range(t0, t1):
-                i = order[q]
-                X0, X1, X2 = xyz[i, 0], xyz[i, 1], xyz[i, 2]
-                N0, N1, N2 = normal[i, 0], normal[i, 1], normal[i, 2]
-                sw = acc[i, 0]
-                swt = acc[i, 1]
-                swtt = acc[i, 2]
-                nn = acc[i, 3]
-                bw = best[i, 0]
-                bk = -1                     # best view of this call, if any
-                bT = bcs = bd = 0.0
-                ns = 0
+            for q0 in range(t0, t1, CHUNK):
+                m = min(CHUNK, t1 - q0)
+                for j in range(m):
+                    i = order[q0 + j]
+                    for e in range(3):
+                        X[j, e] = xyz[i, e]
+                        N[j, e] = normal[i, e]
+                    for e in range(4):
+                        la[j, e] = acc[i, e]
+                    lb[j, 0] = best[i, 0]
+                    lk[j] = -1
+                    lns[j] = 0
+                # --- the chunk's texels against each view
                 for c in range(nc):
                     k = cand[c]
-                    dx = view_C[k, 0] - X0
-                    dy = view_C[k, 1] - X1
-                    dz = view_C[k, 2] - X2
-                    d2 = dx * dx + dy * dy + dz * dz
-                    dist = math.sqrt(d2)
-                    dn = dx * N0 + dy * N1 + dz * N2
-                    if not (dn > max_angle_cos * dist and dist > 1e-12):
-                        cnt[k, C_ANGLE] += 1
-                        continue
-                    inv_d = 1.0 / dist
-                    cs = dn * inv_d
-                    # camera frame: R (X - C) = R X + t
-                    pcx = -(view_R[k, 0, 0] * dx + view_R[k, 0, 1] * dy + view_R[k, 0, 2] * dz)
-                    pcy = -(view_R[k, 1, 0] * dx + view_R[k, 1, 1] * dy + view_R[k, 1, 2] * dz)
-                    pcz = -(view_R[k, 2, 0] * dx + view_R[k, 2, 1] * dy + view_R[k, 2, 2] * dz)
+                    Cx, Cy, Cz = view_C[k, 0], view_C[k, 1], view_C[k, 2]
+                    R00, R01, R02 = view_R[k, 0, 0], view_R[k, 0, 1], view_R[k, 0, 2]
+                    R10, R11, R12 = view_R[k, 1, 0], view_R[k, 1, 1], view_R[k, 1, 2]
+                    R20, R21, R22 = view_R[k, 2, 0], view_R[k, 2, 1], view_R[k, 2, 2]
                     cam = view_cam[k]
-                    u, v = _lens(cam_kind[cam], meta, cam_table, cam, pcx, pcy, pcz)
+                    kind = cam_kind[cam]
                     W = view_wh[k, 0]
                     H = view_wh[k, 1]
-                    if not (u >= 0.0 and v >= 0.0 and u < W and v < H):
-                        cnt[k, C_OUTSIDE] += 1
-                        continue
-                    b = min(min(u, W - u), min(v, H - v))
-                    if not b >= border_margin:
-                        cnt[k, C_BORDER] += 1
-                        continue
                     off = pix_off[k]
-                    g = dist * inv_f[k]
-                    Dp = _bilinear(depth, off, W, H, u, v)
-                    if not math.isfinite(Dp):
-                        Dp = _nearest(depth, off, W, H, u, v)
-                    # dist <= Dp + depth_tol_rel dist + 2 g / max(cs, 0.05), no division
-                    # (a miss, Dp = inf, or NaN: not visible)
-                    if not (math.isfinite(Dp) and
-                            (dist - Dp - depth_tol_rel * dist) * max(cs, 0.05) <= 2.0 * g):
-                        cnt[k, C_OCCLUDED] += 1
-                        continue
-                    e = _nearest(edge, off, W, H, u, v)
-                    if not e >= edge_margin:
-                        cnt[k, C_EDGE] += 1
-                        continue
-                    if bilinear:
-                        T = _bilinear(images, off, W, H, u, v)
-                    else:
-                        T = _nearest(images, off, W, H, u, v)
-                    if not math.isfinite(T):
-                        cnt[k, C_MASKED] += 1
-                        continue
-                    cnt[k, C_USED] += 1
-                    rb = min((b - border_margin) * inv_br, 1.0)
-                    re = min((e - edge_margin) * inv_er, 1.0)
-                    w = cs * gf2[k] * inv_d * inv_d * max(rb, 1e-3) * max(re, 1e-3)
-                    sw += w
-                    swt += w * T
-                    swtt += w * T * T
-                    nn += 1.0
-                    if want_median:
-                        samples[ns] = T
-                        ns += 1
-                    if w > bw:
-                        bw = w
-                        bk = k
-                        bT = T
-                        bcs = cs
-                        bd = dist
-                acc[i, 0] = sw
-                acc[i, 1] = swt
-                acc[i, 2] = swtt
-                acc[i, 3] = nn
-                best[i, 0] = bw
-                if bk >= 0:
-                    best[i, 1] = bT
-                    best[i, 2] = math.degrees(math.acos(min(max(bcs, -1.0), 1.0)))
-                    best[i, 3] = bd * inv_f[bk] / bcs
-                    best[i, 4] = bd
-                    best_view[i] = view_base + bk
-                if want_median and ns > 0:
-                    s = np.sort(samples[:ns])
-                    med[i] = 0.5 * (s[(ns - 1) // 2] + s[ns // 2])
+                    ifk = inv_f[k]
+                    gk = gf2[k]
+                    n_ang = n_out = n_bor = n_occ = n_edg = n_msk = n_use = 0
+                    for j in range(m):
+                        dx = Cx - X[j, 0]
+                        dy = Cy - X[j, 1]
+                        dz = Cz - X[j, 2]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        dist = math.sqrt(d2)
+                        dn = dx * N[j, 0] + dy * N[j, 1] + dz * N[j, 2]
+                        if not (dn > max_angle_cos * dist and dist > 1e-12):
+                            n_ang += 1
+                            continue
+                        inv_d = 1.0 / dist
+                        cs = dn * inv_d
+                        # camera frame: R (X - C) = R X + t
+                        pcx = -(R00 * dx + R01 * dy + R02 * dz)
+                        pcy = -(R10 * dx + R11 * dy + R12 * dz)
+                        pcz = -(R20 * dx + R21 * dy + R22 * dz)
+                        u, v = _lens(kind, meta, cam_table, cam, pcx, pcy, pcz)
+                        if not (u >= 0.0 and v >= 0.0 and u < W and v < H):
+                            n_out += 1
+                            continue
+                        b = min(min(u, W - u), min(v, H - v))
+                        if not b >= border_margin:
+                            n_bor += 1
+                            continue
+                        g = dist * ifk
+                        # bilinear weights once for depth and image (= _bilinear's)
+                        x = u - 0.5
+                        y = v - 0.5
+                        x0 = int(x)
+                        y0 = int(y)
+                        inb = x >= 0.0 and y >= 0.0 and x0 + 1 < W and y0 + 1 < H
+                        p = off + y0 * W + x0
+                        fx = x - x0
+                        fy = y - y0
+                        w00 = (1 - fx) * (1 - fy)
+                        w01 = fx * (1 - fy)
+                        w10 = (1 - fx) * fy
+                        w11 = fx * fy
+                        if inb:
+                            Dp = (np.float64(maps[p, 1]) * w00 + np.float64(maps[p + 1, 1]) * w01
+                                  + np.float64(maps[p + W, 1]) * w10
+                                  + np.float64(maps[p + W + 1, 1]) * w11)
+                        else:
+                            Dp = math.nan
+                        if not math.isfinite(Dp):
+                            Dp = _nearest(maps, 1, off, W, H, u, v)
+                        # dist <= Dp + depth_tol_rel dist + 2 g / max(cs, 0.05), no division
+                        # (a miss, Dp = inf, or NaN: not visible)
+                        if not (math.isfinite(Dp) and
+                                (dist - Dp - depth_tol_rel * dist) * max(cs, 0.05) <= 2.0 * g):
+                            n_occ += 1
+                            continue
+                        e = _nearest(maps, 2, off, W, H, u, v)
+                        if not e >= edge_margin:
+                            n_edg += 1
+                            continue
+                        if bilinear:
+                            if inb:
+                                T = (np.float64(maps[p, 0]) * w00
+                                     + np.float64(maps[p + 1, 0]) * w01
+                                     + np.float64(maps[p + W, 0]) * w10
+                                     + np.float64(maps[p + W + 1, 0]) * w11)
+                            else:
+                                T = math.nan
+                        else:
+                            T = _nearest(maps, 0, off, W, H, u, v)
+                        if not math.isfinite(T):
+                            n_msk += 1
+                            continue
+                        n_use += 1
+                        rb = min((b - border_margin) * inv_br, 1.0)
+                        re = min((e - edge_margin) * inv_er, 1.0)
+                        w = cs * gk * inv_d * inv_d * max(rb, 1e-3) * max(re, 1e-3)
+                        la[j, 0] += w
+                        la[j, 1] += w * T
+                        la[j, 2] += w * T * T
+                        la[j, 3] += 1.0
+                        if want_median:
+                            samples[j, lns[j]] = T
+                            lns[j] += 1
+                        if w > lb[j, 0]:
+                            lb[j, 0] = w
+                            lk[j] = k
+                            lb[j, 1] = T
+                            lb[j, 2] = cs
+                            lb[j, 3] = dist
+                    cnt[k, C_ANGLE] += n_ang
+                    cnt[k, C_OUTSIDE] += n_out
+                    cnt[k, C_BORDER] += n_bor
+                    cnt[k, C_OCCLUDED] += n_occ
+                    cnt[k, C_EDGE] += n_edg
+                    cnt[k, C_MASKED] += n_msk
+                    cnt[k, C_USED] += n_use
+                # --- back to the texels
+                for j in range(m):
+                    i = order[q0 + j]
+                    for e in range(4):
+                        acc[i, e] = la[j, e]
+                    best[i, 0] = lb[j, 0]
+                    bk = lk[j]
+                    if bk >= 0:
+                        bcs = lb[j, 2]
+                        bd = lb[j, 3]
+                        best[i, 1] = lb[j, 1]
+                        best[i, 2] = math.degrees(math.acos(min(max(bcs, -1.0), 1.0)))
+                        best[i, 3] = bd * inv_f[bk] / bcs
+                        best[i, 4] = bd
+                        best_view[i] = view_base + bk
+                    ns = lns[j]
+                    if want_median and ns > 0:
+                        s = np.sort(samples[j, :ns])
+                        med[i] = 0.5 * (s[(ns - 1) // 2] + s[ns // 2])
 
 
 def _cache_per_module(dispatcher):

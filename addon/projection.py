@@ -310,6 +310,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
     atlas (tiles), so depth maps are computed once; ``g_ref`` (m/px) fixes the weights'
     normalisation (default: from this surface; it cancels in every fused value)."""
     from .fusion_kernel import N_COUNTERS, fuse_faces
+    from .zbuffer import edge_distances
 
     params = params or ProjectionParams()
     if params.blend not in ("weighted", "best", "median"):
@@ -355,7 +356,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
         for grp in groups:
             key = (tuple(grp), params.depth_edge_rel)
             if map_cache is not None and key in map_cache:
-                va, off, img, dep, edg = map_cache[key]
+                va, off, maps = map_cache[key]
                 done += len(grp)
                 yield done, total
             else:
@@ -364,32 +365,30 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                 off = np.zeros(len(grp), np.int64)
                 off[1:] = np.cumsum([per_view[k] // 12 for k in grp])[:-1]
                 P = sum(per_view[k] // 12 for k in grp)
-                img = np.empty(P, np.float32)
-                dep = np.empty(P, np.float32)
-                edg = np.empty(P, np.float32)
+                maps = np.empty((P, 3), np.float32)    # image, depth, edge distance
                 t = time.perf_counter()
                 for js, Ds in _depth_batches(gv, caster, 4 * get_num_threads()):
-                    for j, D in zip(js, Ds):
+                    Es = edge_distances(Ds, params.depth_edge_rel)
+                    for j, D, E in zip(js, Ds, Es):
                         k = grp[j]
                         W, H = views[k].camera.width, views[k].camera.height
                         s = slice(off[j], off[j] + W * H)
-                        img[s] = np.asarray(images[k], dtype=np.float32).reshape(-1)
-                        dep[s] = D.reshape(-1)
-                        edg[s] = edge_distance(depth_edges(D, params.depth_edge_rel)
-                                               ).reshape(-1)
+                        maps[s, 0] = np.asarray(images[k], dtype=np.float32).reshape(-1)
+                        maps[s, 1] = D.reshape(-1)
+                        maps[s, 2] = E.reshape(-1)
                         done += 1
                     t_maps += time.perf_counter() - t
                     yield done, total
                     t = time.perf_counter()
                 if map_cache is not None:
-                    map_cache[key] = (va, off, img, dep, edg)
+                    map_cache[key] = (va, off, maps)
             t = time.perf_counter()
             for c0 in range(0, len(start), FACE_CHUNK):
                 sl = slice(c0, c0 + FACE_CHUNK)
                 cnt = np.zeros((n_blocks, len(grp), N_COUNTERS), np.int64)
                 fuse_faces(start[sl], count[sl], order, fc[sl], fr[sl], fn[sl], xyz, normal,
                            va["view_R"], va["view_t"], va["view_C"], va["view_f"],
-                           va["view_wh"], va["view_cam"], off, img, dep, edg,
+                           va["view_wh"], va["view_cam"], off, maps,
                            va["cam_kind"], va["cam_meta"], va["cam_table"],
                            cos_max, float(params.border_margin), float(params.border_ramp),
                            float(params.edge_margin), float(params.edge_ramp),
@@ -401,7 +400,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                 t_kernel += time.perf_counter() - t
                 yield done, total
                 t = time.perf_counter()
-            del img, dep, edg
+            del maps
     else:
         for k in range(nv):
             yield k + 1, nv
