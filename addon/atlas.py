@@ -26,7 +26,8 @@ Conventions
   * ``PackOptions.resolution`` without ``texels_per_unit`` only approximates the size (a
     1024 request gave 1288 x 1284); an exact ``texture_size`` is therefore reached by
     repacking the charts (as a UV mesh, ``add_uv_mesh``, which is fast) with a fixed
-    resolution and a searched texels-per-unit (stops within 4 %). That packer rounds each
+    resolution and a texels-per-unit 10 % above the coarse packing's, scaled (then lower
+    steps while nothing fits: usually one repack, ~4 s for 1 M faces). That packer rounds each
     chart's scale a little (~0.5 %), so ``texel_size`` is then the effective, area-weighted
     value sqrt(3D area / UV area in texels). At a fixed resolution xatlas fills only ~60 %
     of the texture with many small charts.
@@ -317,23 +318,17 @@ def unwrap(V, F, texel_size: float | None = None, texture_size: int | None = Non
         ok = packed[0].atlas_count == 1 and max(packed[0].width, packed[0].height) <= S
         return ok, packed
 
-    # Each xatlas repack of a large mesh takes seconds: try the scaled guess, then one step
-    # of 5 % up (kept if it fits); shrink by 8 % steps only while nothing fits. The texel
-    # size is thus within about 5 % of the densest packing xatlas could find.
+    # Each xatlas repack of a large mesh takes seconds, so the search is short: the coarse
+    # pass' packing scaled up wastes more space per chart than a packing at full
+    # resolution (padding and chart outlines are rounded to coarse texels), so first try
+    # 10 % above the scaled guess (it fits on photogrammetry-like meshes: one repack), then
+    # the guess, then 8 % steps down while nothing fits.
     lo = None                                 # largest fitting scale and its packing
-    tpu = guess
-    for _ in range(16):
+    for tpu in [guess * 1.10] + [guess * 0.92 ** n for n in range(15)]:
         ok, packed = fits(tpu)
         if ok:
-            if lo is not None:
-                lo = (tpu, packed)
-                break
             lo = (tpu, packed)
-            tpu *= 1.05
-        elif lo is not None:
             break
-        else:
-            tpu *= 0.92
     if lo is None:
         raise SurveyError(f"the charts of the mesh could not be packed into one {S} x {S} "
                           "texture.", hint="Use a larger --texture-size or a --texel-size.")
