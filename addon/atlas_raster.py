@@ -1,0 +1,344 @@
+"""The texel rasteriser of addon.atlas.rasterize, compiled (numba) and parallel. No bpy.
+
+``rasterize_fast`` is what ``addon.atlas.rasterize`` runs for a whole atlas. It returns what
+the numpy rasteriser it replaced (kept as tests/raster_reference.py) computes, bit for bit
+and in the same order: the same fixed-point snapping (``np.rint``, 1/1024 texel), integer
+edge functions with the top-left rule, per (face, row) column spans, and the same float64
+arithmetic, operation by operation, for barycentrics, positions and normals (no fastmath:
+contracting into FMAs would change the last bits). See that function's docstring for the
+semantics (it is the API).
+
+Two passes over the faces: the first counts each face's texels (and its normal's length, and
+whether it is a small face without any texel centre), a prefix sum gives each face's place in
+the output, the second writes the texels of blocks of faces of about equal texel counts in
+parallel. A texel claimed by several faces (overlapping UVs) is kept for the last of them in
+texel order, as the numpy code's ``owner[lin] = order`` does; the per-texel owner image also
+tells which texels are taken when small faces get their extra texel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .fusion_kernel import _cache_per_module
+
+__all__ = ["rasterize_fast"]
+
+_SUB_BITS = 10            # = addon.atlas._SUB_BITS (fixed point: 1/1024 texel)
+_SUB = 1 << _SUB_BITS
+_BLOCKS = 512             # pass 2 work blocks (of about equal texel counts)
+
+
+# ----------------------------------------------------------------------------- per face
+
+@njit(inline="always", error_model="numpy")
+def _corners(Pv, Fc, f):
+    """Fixed-point corners, positively oriented (1 and 2 swapped if the area is negative),
+    and the signed doubled area of the original order."""
+    a, b, c = Fc[f, 0], Fc[f, 1], Fc[f, 2]
+    x0, y0 = Pv[a, 0], Pv[a, 1]
+    x1, y1 = Pv[b, 0], Pv[b, 1]
+    x2, y2 = Pv[c, 0], Pv[c, 1]
+    area2 = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+    if area2 < 0:
+        x1, y1, x2, y2 = x2, y2, x1, y1
+    return area2, x0, y0, x1, y1, x2, y2
+
+
+@njit(inline="always", error_model="numpy")
+def _row_range(y0, y1, y2, H, S, half):
+    ymin = min(y0, min(y1, y2))
+    ymax = max(y0, max(y1, y2))
+    i0 = max(-((-(ymin - half)) // S), 0)
+    i1 = min((ymax - half) // S, H - 1)
+    return i0, i1
+
+
+@njit(inline="always", error_model="numpy")
+def _edge(ax, ay, bx, by, S, half):
+    """Edge a->b: (dx, c, m, sign(dy)); inside iff dx py - c >= dy S j (see rasterize)."""
+    dx = bx - ax
+    dy = by - ay
+    tie = 0 if (dy < 0 or (dy == 0 and dx > 0)) else 1
+    c = dx * ay + dy * (half - ax) + tie
+    if dy == 0:
+        m = 1
+        sg = 0
+    elif dy < 0:
+        m = -dy * S
+        sg = -1
+    else:
+        m = dy * S
+        sg = 1
+    return dx, c, m, sg
+
+
+@njit(inline="always", error_model="numpy")
+def _clip(py, dx, c, m, sg, jlo, jhi):
+    num = dx * py - c
+    fl = num // m
+    if sg < 0:
+        jlo = max(jlo, -fl)
+    elif sg > 0:
+        jhi = min(jhi, fl)
+    elif num < 0:
+        jhi = -1
+    return jlo, jhi
+
+
+@njit(inline="always", error_model="numpy")
+def _normal(Vt, Fc, f):
+    """np.cross(E1, E2), np.linalg.norm of it, and the unit normal, as numpy computes them."""
+    a, b, c = Fc[f, 0], Fc[f, 1], Fc[f, 2]
+    e1x = Vt[b, 0] - Vt[a, 0]
+    e1y = Vt[b, 1] - Vt[a, 1]
+    e1z = Vt[b, 2] - Vt[a, 2]
+    e2x = Vt[c, 0] - Vt[a, 0]
+    e2y = Vt[c, 1] - Vt[a, 1]
+    e2z = Vt[c, 2] - Vt[a, 2]
+    n0 = e1y * e2z - e1z * e2y
+    n1 = e1z * e2x - e1x * e2z
+    n2 = e1x * e2y - e1y * e2x
+    ln = np.sqrt((n0 * n0 + n1 * n1) + n2 * n2)
+    d = ln if ln > 0 else 1.0
+    return ln, n0 / d, n1 / d, n2 / d, e1x, e1y, e1z, e2x, e2y, e2z
+
+
+# ------------------------------------------------------------------------------- passes
+
+@njit(parallel=True, error_model="numpy")
+def _count(Pv, Fc, Vt, W, H):
+    """Texels per face, |cross(E1, E2)| per face, and faces without a texel centre (with a
+    nonzero UV and 3D area: candidates for an extra texel)."""
+    S = _SUB
+    half = S // 2
+    nF = Fc.shape[0]
+    cnt = np.zeros(nF, np.int64)
+    ln = np.empty(nF, np.float64)
+    cand = np.zeros(nF, np.bool_)
+    for f in prange(nF):
+        area2, x0, y0, x1, y1, x2, y2 = _corners(Pv, Fc, f)
+        n = 0
+        if area2 != 0:
+            i0, i1 = _row_range(y0, y1, y2, H, S, half)
+            dxa, ca, ma, sa = _edge(x0, y0, x1, y1, S, half)
+            dxb, cb, mb, sb = _edge(x1, y1, x2, y2, S, half)
+            dxc, cc, mc, sc = _edge(x2, y2, x0, y0, S, half)
+            for i in range(i0, i1 + 1):
+                py = i * S + half
+                jlo, jhi = _clip(py, dxa, ca, ma, sa, 0, W - 1)
+                jlo, jhi = _clip(py, dxb, cb, mb, sb, jlo, jhi)
+                jlo, jhi = _clip(py, dxc, cc, mc, sc, jlo, jhi)
+                if jhi >= jlo:
+                    n += jhi - jlo + 1
+        cnt[f] = n
+        l = _normal(Vt, Fc, f)[0]
+        ln[f] = l
+        cand[f] = n == 0 and area2 != 0 and l > 0
+    return cnt, ln, cand
+
+
+@njit(parallel=True, error_model="numpy")
+def _fill(Pv, Fc, txy, Vt, W, H, start, fb, rows, cols, face, bary, xyz, normal):
+    """Write every face's texels from start[f] on (faces fb[b]..fb[b+1] per work block)."""
+    S = _SUB
+    half = S // 2
+    for b in prange(len(fb) - 1):
+        for f in range(fb[b], fb[b + 1]):
+            k = start[f]
+            if start[f + 1] == k:
+                continue
+            area2, x0, y0, x1, y1, x2, y2 = _corners(Pv, Fc, f)
+            i0, i1 = _row_range(y0, y1, y2, H, S, half)
+            dxa, ca, ma, sa = _edge(x0, y0, x1, y1, S, half)
+            dxb, cb, mb, sb = _edge(x1, y1, x2, y2, S, half)
+            dxc, cc, mc, sc = _edge(x2, y2, x0, y0, S, half)
+            # affine maps (float64, original corner order)
+            a, bb, c = Fc[f, 0], Fc[f, 1], Fc[f, 2]
+            tx0 = txy[a, 0]
+            ty0 = txy[a, 1]
+            e1x = txy[bb, 0] - tx0
+            e1y = txy[bb, 1] - ty0
+            e2x = txy[c, 0] - tx0
+            e2y = txy[c, 1] - ty0
+            det = e1x * e2y - e1y * e2x
+            if det == 0:
+                det = 1.0
+            g1x = e2y / det
+            g1y = (-e2x) / det
+            g2x = (-e1y) / det
+            g2y = e1x / det
+            _, nx, ny, nz, E1x, E1y, E1z, E2x, E2y, E2z = _normal(Vt, Fc, f)
+            p0x, p0y, p0z = Vt[a, 0], Vt[a, 1], Vt[a, 2]
+            dXx = g1x * E1x + g2x * E2x
+            dXy = g1x * E1y + g2x * E2y
+            dXz = g1x * E1z + g2x * E2z
+            for i in range(i0, i1 + 1):
+                py = i * S + half
+                jlo, jhi = _clip(py, dxa, ca, ma, sa, 0, W - 1)
+                jlo, jhi = _clip(py, dxb, cb, mb, sb, jlo, jhi)
+                jlo, jhi = _clip(py, dxc, cc, mc, sc, jlo, jhi)
+                if jhi < jlo:
+                    continue
+                px = (float(jlo) + 0.5) - tx0
+                pyf = (float(i) + 0.5) - ty0
+                l1r = g1x * px + g1y * pyf
+                l2r = g2x * px + g2y * pyf
+                bx = (p0x + l1r * E1x) + l2r * E2x
+                by = (p0y + l1r * E1y) + l2r * E2y
+                bz = (p0z + l1r * E1z) + l2r * E2z
+                for j in range(jlo, jhi + 1):
+                    off = float(j - jlo)
+                    l1 = l1r + off * g1x
+                    l2 = l2r + off * g2x
+                    rows[k] = i
+                    cols[k] = j
+                    face[k] = f
+                    bary[k, 0] = (1.0 - l1) - l2
+                    bary[k, 1] = l1
+                    bary[k, 2] = l2
+                    xyz[k, 0] = bx + off * dXx
+                    xyz[k, 1] = by + off * dXy
+                    xyz[k, 2] = bz + off * dXz
+                    normal[k, 0] = nx
+                    normal[k, 1] = ny
+                    normal[k, 2] = nz
+                    k += 1
+
+
+@njit(parallel=True, error_model="numpy")
+def _clear(owner):
+    for i in prange(owner.shape[0]):
+        owner[i] = -1
+
+
+@njit(error_model="numpy")
+def _claim(rows, cols, K, W, owner):
+    """owner[texel] = the last k that claims it (numpy's ``owner[lin] = order``)."""
+    for k in range(K):
+        owner[rows[k] * W + cols[k]] = k
+
+
+@njit(parallel=True, error_model="numpy")
+def _lost(rows, cols, K, W, owner):
+    n = 0
+    for k in prange(K):
+        if owner[rows[k] * W + cols[k]] != k:
+            n += 1
+    return n
+
+
+@njit(error_model="numpy")
+def _compact(rows, cols, face, bary, xyz, normal, K, W, owner):
+    """Keep, in place and in order, the texels k that own their texel; returns their count."""
+    n = 0
+    for k in range(K):
+        if owner[rows[k] * W + cols[k]] == k:
+            if n != k:
+                rows[n] = rows[k]
+                cols[n] = cols[k]
+                face[n] = face[k]
+                for d in range(3):
+                    bary[n, d] = bary[k, d]
+                    xyz[n, d] = xyz[k, d]
+                    normal[n, d] = normal[k, d]
+            n += 1
+    return n
+
+
+@njit(error_model="numpy")
+def _normals(Vt, Fc, fe, out):
+    for q in range(len(fe)):
+        _, nx, ny, nz, _a, _b, _c, _d, _e, _f = _normal(Vt, Fc, fe[q])
+        out[q, 0] = nx
+        out[q, 1] = ny
+        out[q, 2] = nz
+
+
+for _fn in (_count, _fill, _clear, _claim, _lost, _compact, _normals):
+    _cache_per_module(_fn)
+del _fn
+
+
+# --------------------------------------------------------------------------------- entry
+
+def rasterize_fast(W, H, Fc, uv, Vt, small_faces=True) -> tuple:
+    """addon.atlas.rasterize for a whole atlas (W x H texels, faces Fc (F, 3), UVs uv (M, 2)
+    glTF, vertices Vt (M, 3)), bit-identical and in the same order. Returns (rows int32,
+    cols int32, xyz (K, 3) float64, normal (K, 3) float64, face int64, bary (K, 3) float32,
+    mesh_area, overlaps, extra)."""
+    W, H = int(W), int(H)
+    Fc = np.ascontiguousarray(Fc, dtype=np.int64).reshape(-1, 3)
+    uv = np.asarray(uv, dtype=np.float64)
+    Vt = np.ascontiguousarray(Vt, dtype=np.float64)
+    nF = len(Fc)
+    txy = np.ascontiguousarray(uv * (W, H))                 # texel coordinates
+    Pv = np.ascontiguousarray(np.rint(txy * _SUB).astype(np.int64))
+
+    cnt, ln, cflag = _count(Pv, Fc, Vt, W, H)
+    mesh_area = float(0.5 * ln.sum())
+    del ln
+    start = np.zeros(nF + 1, np.int64)
+    np.cumsum(cnt, out=start[1:])
+    del cnt
+    K = int(start[-1])
+    cand = np.nonzero(cflag)[0] if small_faces else np.zeros(0, np.int64)
+    del cflag
+    n_alloc = K + len(cand)                                  # room for the extras
+
+    rows = np.empty(n_alloc, np.int32)
+    cols = np.empty(n_alloc, np.int32)
+    face = np.empty(n_alloc, np.int64)
+    bary = np.empty((n_alloc, 3), np.float32)
+    xyz = np.empty((n_alloc, 3), np.float64)
+    normal = np.empty((n_alloc, 3), np.float64)
+    if K:
+        nb = min(_BLOCKS, nF)
+        fb = np.searchsorted(start, (np.arange(nb + 1, dtype=np.int64) * K) // nb, "left")
+        fb[0], fb[-1] = 0, nF
+        fb = np.unique(fb)
+        _fill(Pv, Fc, txy, Vt, W, H, start, fb, rows, cols, face, bary, xyz, normal)
+    del start, Pv
+
+    # ---- one face per texel (only overlapping UVs can claim a texel twice)
+    n = K
+    overlaps = 0
+    extra = 0
+    if K or len(cand):
+        big = W * H >= 2 ** 31 or n_alloc >= 2 ** 31
+        owner = np.empty(W * H, np.int64 if big else np.int32)
+        if len(cand):
+            _clear(owner)                                    # -1: no face
+        if K:
+            _claim(rows, cols, K, W, owner)
+            overlaps = int(_lost(rows, cols, K, W, owner))
+        if len(cand):
+            cu = txy[Fc[cand]].mean(axis=1)
+            cj = np.clip(np.floor(cu[:, 0]), 0, W - 1).astype(np.int64)
+            ci = np.clip(np.floor(cu[:, 1]), 0, H - 1).astype(np.int64)
+            clin = ci * W + cj
+            free = owner[clin] < 0
+            _, first = np.unique(clin[free], return_index=True)
+            pick = np.nonzero(free)[0][np.sort(first)]
+            extra = len(pick)
+        if overlaps:
+            n = int(_compact(rows, cols, face, bary, xyz, normal, K, W, owner))
+        del owner
+        if extra:
+            fe = cand[pick]
+            sl = slice(n, n + extra)
+            rows[sl] = ci[pick]
+            cols[sl] = cj[pick]
+            face[sl] = fe
+            bary[sl] = np.float32(1.0 / 3.0)
+            xyz[sl] = Vt[Fc[fe]].mean(axis=1)
+            _normals(Vt, Fc, fe, normal[sl])
+    total = n + extra
+    out = [rows, cols, xyz, normal, face, bary]
+    if total < n_alloc:
+        # views when little is wasted; copies (and the big buffers freed) otherwise
+        keep_view = n_alloc - total <= n_alloc // 16
+        out = [a[:total] if keep_view else a[:total].copy() for a in out]
+    rows, cols, xyz, normal, face, bary = out
+    return rows, cols, xyz, normal, face, bary, mesh_area, overlaps, extra

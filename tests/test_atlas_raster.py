@@ -1,0 +1,236 @@
+"""addon.atlas_raster.rasterize_fast (what addon.atlas.rasterize runs): bit-identical to the
+numpy rasteriser it replaced (tests/raster_reference.py), same texel order, same overlap and
+small-face handling. No bpy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from addon import atlas as A
+from addon.atlas_raster import rasterize_fast
+from addon.synthetic import box_mesh
+
+from raster_reference import rasterize_reference
+
+FIELDS = ("rows", "cols", "xyz", "normal", "face", "bary", "area", "overlaps", "extra")
+
+
+def assert_same(at, small_faces=True, **kw):
+    """rasterize_fast == rasterize, bit for bit (floats compared as raw bits: -0.0 and NaN
+    payloads count too); returns the numpy surface."""
+    s = rasterize_reference(at, small_faces=small_faces, **kw)
+    got = rasterize_fast(at.width, at.height, at.faces, at.uv, at.vertices, small_faces)
+    assert len(got) == len(FIELDS)
+    ref = (s.rows, s.cols, s.xyz, s.normal, s.face, s.bary, s.area, s.overlaps, s.extra)
+    for name, a, b in zip(FIELDS, ref, got):
+        if isinstance(a, np.ndarray):
+            assert isinstance(b, np.ndarray), name
+            assert a.dtype == b.dtype and a.shape == b.shape, (name, a.dtype, b.dtype,
+                                                               a.shape, b.shape)
+            assert np.array_equal(a, b), name
+            ab = np.ascontiguousarray(a).view(np.uint8)
+            bb = np.ascontiguousarray(b).view(np.uint8)
+            assert np.array_equal(ab, bb), name + " (bits)"
+        else:
+            assert type(b) is type(a) and a == b, (name, a, b)
+    return s
+
+
+def check_both(at):
+    s1 = assert_same(at, True)
+    s0 = assert_same(at, False)
+    assert s0.extra == 0
+    return s1, s0
+
+
+# ----------------------------------------------------------------------- xatlas atlases
+
+def bumpy_grid(n, jitter=0.2, bump=0.2, seed=1, cell=0.05):
+    rng = np.random.default_rng(seed)
+    x, y = np.meshgrid(np.arange(n + 1.0), np.arange(n + 1.0))
+    P = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    P[:, :2] += rng.uniform(-jitter, jitter, (len(P), 2))
+    P[:, 2] = 3 * np.sin(P[:, 0] / 50) * np.cos(P[:, 1] / 70) + rng.normal(0, bump, len(P))
+    k = n + 1
+    a = (np.arange(n)[:, None] * k + np.arange(n)[None, :]).ravel()
+    F = np.concatenate([np.stack([a, a + 1, a + k + 1], 1), np.stack([a, a + k + 1, a + k], 1)])
+    return P * cell, F
+
+
+def test_xatlas_box():
+    V, F = box_mesh((12.0, 8.0, 6.0), 6)
+    at = A.unwrap(V, F, texel_size=0.05)
+    s1, s0 = check_both(at)
+    assert len(s1) > 50_000 and s1.overlaps == 0
+
+
+@pytest.mark.parametrize("size", [128, 200])
+def test_xatlas_noisy_grid_with_small_faces(size):
+    """A coarse texture for many faces: slivers and faces without a texel centre."""
+    V, F = bumpy_grid(70)
+    at = A.unwrap(V, F, texture_size=size)
+    s1, s0 = check_both(at)
+    assert s1.extra > 0                                   # the extras are exercised
+    assert len(s1) == len(s0) + s1.extra
+
+
+def test_xatlas_atlas_with_degenerate_and_repeated_faces():
+    V, F = box_mesh((12.0, 8.0, 6.0), 4)
+    at = A.unwrap(V, F, texel_size=0.1)
+    # repeat some faces (same UVs: overlaps) and add a face with zero UV and 3D area
+    Fx = np.vstack([at.faces, at.faces[:7], [[0, 0, 1]]])
+    at2 = A.Atlas(at.width, at.height, at.texel_size, at.vertices, Fx, at.uv, at.vertex_map,
+                  np.concatenate([at.chart, at.chart[:7], [-1]]), at.padding)
+    s1, _ = check_both(at2)
+    assert s1.overlaps > 0
+
+
+# ---------------------------------------------------------------------- hand-made atlases
+
+def atlas_from_texels(W, H, uvt, faces, V=None):
+    uvt = np.asarray(uvt, np.float64)
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    if V is None:
+        V = np.concatenate([uvt, np.zeros((len(uvt), 1))], axis=1)
+    return A.Atlas(W, H, 1.0, np.asarray(V, np.float64), faces, uvt / (W, H),
+                   np.arange(len(uvt)), np.zeros(len(faces), np.int64), 2)
+
+
+def test_watertight_on_texel_centres_top_left_rule():
+    """Vertices on texel centres, mixed orientations, a fan of 8 around one centre (shared
+    edges and vertices on centres), as tests/test_atlas.py builds it."""
+    W = H = 8
+    n = 4
+    g = np.arange(n + 1) + 1.5
+    gx, gy = np.meshgrid(g, g)
+    uvt = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    k = n + 1
+    faces = []
+    for i in range(n):
+        for j in range(n):
+            a = i * k + j
+            if (i, j) in ((1, 1), (1, 2), (2, 1), (2, 2)):
+                continue
+            faces += [(a, a + 1, a + k + 1), (a, a + k + 1, a + k)] if (i + j) % 2 else \
+                [(a, a + 1, a + k), (a + 1, a + k + 1, a + k)]
+    c = 2 * k + 2
+    ring = [1 * k + 1, 1 * k + 2, 1 * k + 3, 2 * k + 3, 3 * k + 3, 3 * k + 2, 3 * k + 1,
+            2 * k + 1]
+    faces += [(c, ring[q], ring[(q + 1) % 8]) for q in range(8)]
+    faces = np.array(faces, np.int64)
+    faces[::3] = faces[::3, ::-1]
+    at = atlas_from_texels(W, H, uvt, faces)
+    s1, s0 = check_both(at)
+    assert len(s0) == 16 and s1.extra > 0
+
+
+def test_horizontal_and_vertical_edges_through_centres():
+    """Axis-aligned edges exactly on centre rows/columns (dy == 0 and dx == 0 edges), both
+    windings, a non-square atlas."""
+    W, H = 13, 7
+    uvt = [[0.5, 0.5], [6.5, 0.5], [0.5, 4.5], [6.5, 4.5], [12.5, 6.5], [12.5, 0.5]]
+    faces = [[0, 1, 2], [1, 3, 2], [1, 5, 3], [3, 5, 4], [2, 3, 4]]
+    at = atlas_from_texels(W, H, uvt, faces)
+    check_both(at)
+    faces = np.array(faces)[:, ::-1]
+    check_both(atlas_from_texels(W, H, uvt, faces))
+
+
+def test_degenerate_overlapping_tiny_and_outside_faces():
+    W, H = 32, 24
+    uvt = np.array([
+        [2.0, 2.0], [20.0, 3.0], [4.0, 18.0],             # 0-2 a big face
+        [3.0, 3.0], [25.0, 4.0], [6.0, 20.0],             # 3-5 overlapping it
+        [10.0, 10.0], [10.0, 10.0], [10.0, 10.0],         # 6-8 zero area (a point)
+        [1.0, 1.0], [5.0, 5.0], [9.0, 9.0],               # 9-11 zero area (collinear)
+        [28.1, 20.1], [28.3, 20.2], [28.2, 20.4],         # 12-14 tiny, no centre
+        [28.15, 20.15], [28.35, 20.25], [28.25, 20.45],   # 15-17 tiny, same centroid texel
+        [8.1, 8.1], [8.3, 8.2], [8.2, 8.4],               # 18-20 tiny inside the big face
+        [-3.0, -2.0], [5.0, -1.0], [-1.0, 6.0],           # 21-23 partly outside
+        [30.0, 22.0], [40.0, 23.0], [31.0, 30.0],         # 24-26 partly outside
+        [-2.2, 10.1], [-2.1, 10.3], [-2.3, 10.4],         # 27-29 tiny, outside (clipped)
+        [31.9, 23.9], [31.95, 23.99], [31.99, 23.95],     # 30-32 tiny, last texel
+        [15.5, 0.5], [18.5, 0.5], [15.5, 0.5000001],      # 33-35 sliver along a centre row
+    ])
+    faces = [[0, 1, 2], [3, 4, 5], [6, 7, 8], [9, 10, 11], [12, 13, 14], [15, 16, 17],
+             [18, 19, 20], [21, 22, 23], [24, 25, 26], [27, 28, 29], [30, 31, 32],
+             [33, 34, 35], [14, 13, 12], [2, 1, 0]]
+    rng = np.random.default_rng(3)
+    V = rng.normal(size=(len(uvt), 3)) * 10
+    V[[12, 13, 14]] = V[12]                               # tiny face, zero 3D area: no extra
+    at = atlas_from_texels(W, H, uvt, faces, V)
+    s1, s0 = check_both(at)
+    assert s1.overlaps > 0 and s1.extra > 0
+    # tiny, outside, corner and sliver faces alone: few or no exact texels, mostly extras
+    at_one = atlas_from_texels(W, H, uvt, faces[4:7] + faces[9:12], V)
+    check_both(at_one)
+
+
+def test_half_texel_fixed_point_ties_and_random_soup():
+    """Random triangles (heavy overlaps) with corners on a 1/2048-texel grid: np.rint ties
+    (half to even), edges and vertices through centres, all windings."""
+    rng = np.random.default_rng(7)
+    W, H = 48, 40
+    for n, scale in ((300, 6.0), (60, 30.0), (2000, 0.8)):
+        c = rng.uniform(-2, [W + 2, H + 2], (n, 1, 2))
+        t = c + rng.normal(0, scale, (n, 3, 2))
+        t = np.round(t * 2048) / 2048                    # many exact x.5 / 1024 ties
+        t[::5] = np.round(t[::5] * 2) / 2                # corners on centres and corners
+        uvt = t.reshape(-1, 2)
+        faces = np.arange(3 * n).reshape(n, 3)
+        V = np.concatenate([uvt, rng.normal(0, 1, (len(uvt), 1))], axis=1)
+        V[3:9] = V[3]                                    # zero 3D area faces
+        at = atlas_from_texels(W, H, uvt, faces, V)
+        s1, s0 = check_both(at)
+        assert s0.overlaps > 0
+
+
+def test_shared_vertex_atlas_with_ties():
+    """A shared-vertex triangulated grid whose vertices sit on fixed-point ties (x + 1/2048
+    texel) and texel centres, jittered: watertight, every centre once."""
+    rng = np.random.default_rng(11)
+    W, H = 40, 36
+    n = 12
+    g = np.linspace(1.5, 34.5, n + 1)
+    gx, gy = np.meshgrid(g, g)
+    uvt = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    inner = (gx.ravel() > 2) & (gx.ravel() < 34) & (gy.ravel() > 2) & (gy.ravel() < 34)
+    uvt[inner] += rng.integers(-1, 2, (int(inner.sum()), 2)) * (0.5 + 1 / 2048)
+    k = n + 1
+    a = (np.arange(n)[:, None] * k + np.arange(n)[None, :]).ravel()
+    F = np.concatenate([np.stack([a, a + 1, a + k + 1], 1), np.stack([a, a + k + 1, a + k], 1)])
+    F[1::4] = F[1::4, ::-1]
+    at = atlas_from_texels(W, H, uvt, F)
+    s1, s0 = check_both(at)
+    assert s0.overlaps == 0
+
+
+def test_no_faces_and_no_texels():
+    at = atlas_from_texels(16, 16, np.zeros((0, 2)), np.zeros((0, 3), np.int64),
+                           np.zeros((0, 3)))
+    check_both(at)
+    at = atlas_from_texels(16, 16, [[3.1, 3.1], [3.2, 3.1], [3.1, 3.3]], [[0, 1, 2]])
+    s1, s0 = check_both(at)
+    assert len(s0) == 0 and s1.extra == 1
+
+
+def test_texel_order_and_views():
+    """Texels come by face, row, column; the returned arrays are usable as TexelSurface
+    fields."""
+    V, F = box_mesh((3.0, 2.0, 1.0), 3)
+    at = A.unwrap(V, F, texel_size=0.02)
+    rows, cols, xyz, normal, face, bary, area, ov, extra = rasterize_fast(
+        at.width, at.height, at.faces, at.uv, at.vertices)
+    n = len(rows) - extra
+    key = (face[:n] * at.height + rows[:n]) * at.width + cols[:n]
+    assert np.all(np.diff(key) > 0)
+    s = A.TexelSurface(at.width, at.height, rows, cols, xyz, normal, face, bary, area, ov,
+                       extra)
+    assert s.covered().sum() == len(s)
+
+
+def test_fixed_point_matches_atlas():
+    from addon import atlas_raster
+
+    assert atlas_raster._SUB_BITS == A._SUB_BITS and atlas_raster._SUB == A._SUB
