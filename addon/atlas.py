@@ -465,15 +465,31 @@ class TexelSurface:
     rows: np.ndarray       # (K,) int32
     cols: np.ndarray       # (K,) int32
     xyz: np.ndarray        # (K, 3) float64 world position of the texel centre
-    normal: np.ndarray     # (K, 3) float64 unit geometric face normal (from the winding)
+    texel_normal: np.ndarray | None   # (K, 3) float64, or None: from face_normals
     face: np.ndarray       # (K,) int64 face index (input order)
     bary: np.ndarray       # (K, 3) float32 barycentrics of the centre in that face
     area: float            # total mesh area, m²
     overlaps: int = 0      # texels claimed by more than one face (overlapping UVs), dropped
     extra: int = 0         # texels at the end for faces without a texel centre (see rasterize)
+    face_normals: np.ndarray | None = None   # (F, 3) float64 per face index (rasterize)
 
     def __len__(self) -> int:
         return len(self.rows)
+
+    @property
+    def normal(self) -> np.ndarray:
+        """(K, 3) float64 unit geometric face normal (from the winding) of every texel. The
+        rasteriser keeps one per face (``face_normals``, 3 x 8 bytes per texel less) and this
+        gathers them: use normals_of for a few texels."""
+        if self.texel_normal is not None:
+            return self.texel_normal
+        return self.face_normals[self.face]
+
+    def normals_of(self, idx: np.ndarray) -> np.ndarray:
+        """Unit normals (N, 3) float64 of texels idx."""
+        if self.texel_normal is not None:
+            return self.texel_normal[idx]
+        return self.face_normals[self.face[idx]]
 
     @property
     def linear(self) -> np.ndarray:
@@ -530,6 +546,9 @@ def rasterize(atlas: Atlas, small_faces: bool = True,
                      np.asarray(atlas.chart)[sub], atlas.padding)
         s = rasterize(part, small_faces)
         s.face = sub[s.face]
+        fn = np.zeros((len(atlas.faces), 3))
+        fn[sub] = s.face_normals
+        s.face_normals = fn
         return s
     W, H = int(atlas.width), int(atlas.height)
     Fc = np.asarray(atlas.faces, dtype=np.int64)
@@ -537,10 +556,10 @@ def rasterize(atlas: Atlas, small_faces: bool = True,
     Vt = np.asarray(atlas.vertices, dtype=np.float64)
     from .atlas_raster import rasterize_fast
 
-    rows, cols, xyz, normal, face, bary, mesh_area, overlaps, extra = rasterize_fast(
-        W, H, Fc, uv, Vt, small_faces)
-    return TexelSurface(W, H, rows, cols, xyz, normal, face, bary, mesh_area, overlaps,
-                        extra)
+    rows, cols, xyz, face_normals, face, bary, mesh_area, overlaps, extra = rasterize_fast(
+        W, H, Fc, uv, Vt, small_faces, per_texel_normals=False)
+    return TexelSurface(W, H, rows, cols, xyz, None, face, bary, mesh_area, overlaps,
+                        extra, face_normals)
 
 
 def tile_faces(atlas: Atlas, rows: int) -> list[np.ndarray]:

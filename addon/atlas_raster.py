@@ -140,8 +140,9 @@ def _count(Pv, Fc, Vt, W, H):
 
 
 @njit(parallel=True, error_model="numpy")
-def _fill(Pv, Fc, txy, Vt, W, H, start, fb, rows, cols, face, bary, xyz, normal):
-    """Write every face's texels from start[f] on (faces fb[b]..fb[b+1] per work block)."""
+def _fill(Pv, Fc, txy, Vt, W, H, start, fb, rows, cols, face, bary, xyz, normal, per_texel):
+    """Write every face's texels from start[f] on (faces fb[b]..fb[b+1] per work block);
+    ``normal`` per texel if per_texel, else per face (F, 3)."""
     S = _SUB
     half = S // 2
     for b in prange(len(fb) - 1):
@@ -201,10 +202,15 @@ def _fill(Pv, Fc, txy, Vt, W, H, start, fb, rows, cols, face, bary, xyz, normal)
                     xyz[k, 0] = bx + off * dXx
                     xyz[k, 1] = by + off * dXy
                     xyz[k, 2] = bz + off * dXz
-                    normal[k, 0] = nx
-                    normal[k, 1] = ny
-                    normal[k, 2] = nz
+                    if per_texel:
+                        normal[k, 0] = nx
+                        normal[k, 1] = ny
+                        normal[k, 2] = nz
                     k += 1
+            if not per_texel:
+                normal[f, 0] = nx
+                normal[f, 1] = ny
+                normal[f, 2] = nz
 
 
 @njit(parallel=True, error_model="numpy")
@@ -230,7 +236,7 @@ def _lost(rows, cols, K, W, owner):
 
 
 @njit(error_model="numpy")
-def _compact(rows, cols, face, bary, xyz, normal, K, W, owner):
+def _compact(rows, cols, face, bary, xyz, normal, K, W, owner, per_texel):
     """Keep, in place and in order, the texels k that own their texel; returns their count."""
     n = 0
     for k in range(K):
@@ -242,7 +248,8 @@ def _compact(rows, cols, face, bary, xyz, normal, K, W, owner):
                 for d in range(3):
                     bary[n, d] = bary[k, d]
                     xyz[n, d] = xyz[k, d]
-                    normal[n, d] = normal[k, d]
+                    if per_texel:
+                        normal[n, d] = normal[k, d]
             n += 1
     return n
 
@@ -263,11 +270,12 @@ del _fn
 
 # --------------------------------------------------------------------------------- entry
 
-def rasterize_fast(W, H, Fc, uv, Vt, small_faces=True) -> tuple:
+def rasterize_fast(W, H, Fc, uv, Vt, small_faces=True, per_texel_normals=True) -> tuple:
     """addon.atlas.rasterize for a whole atlas (W x H texels, faces Fc (F, 3), UVs uv (M, 2)
     glTF, vertices Vt (M, 3)), bit-identical and in the same order. Returns (rows int32,
     cols int32, xyz (K, 3) float64, normal (K, 3) float64, face int64, bary (K, 3) float32,
-    mesh_area, overlaps, extra)."""
+    mesh_area, overlaps, extra); with ``per_texel_normals=False`` normal is (F, 3), the unit
+    normal of every face (zero for faces with no texel), texel k's being normal[face[k]]."""
     W, H = int(W), int(H)
     Fc = np.ascontiguousarray(Fc, dtype=np.int64).reshape(-1, 3)
     uv = np.asarray(uv, dtype=np.float64)
@@ -292,13 +300,17 @@ def rasterize_fast(W, H, Fc, uv, Vt, small_faces=True) -> tuple:
     face = np.empty(n_alloc, np.int64)
     bary = np.empty((n_alloc, 3), np.float32)
     xyz = np.empty((n_alloc, 3), np.float64)
-    normal = np.empty((n_alloc, 3), np.float64)
+    if per_texel_normals:
+        normal = np.empty((n_alloc, 3), np.float64)
+    else:
+        normal = np.zeros((nF, 3), np.float64)
     if K:
         nb = min(_BLOCKS, nF)
         fb = np.searchsorted(start, (np.arange(nb + 1, dtype=np.int64) * K) // nb, "left")
         fb[0], fb[-1] = 0, nF
         fb = np.unique(fb)
-        _fill(Pv, Fc, txy, Vt, W, H, start, fb, rows, cols, face, bary, xyz, normal)
+        _fill(Pv, Fc, txy, Vt, W, H, start, fb, rows, cols, face, bary, xyz, normal,
+              per_texel_normals)
     del start, Pv
 
     # ---- one face per texel (only overlapping UVs can claim a texel twice)
@@ -323,7 +335,8 @@ def rasterize_fast(W, H, Fc, uv, Vt, small_faces=True) -> tuple:
             pick = np.nonzero(free)[0][np.sort(first)]
             extra = len(pick)
         if overlaps:
-            n = int(_compact(rows, cols, face, bary, xyz, normal, K, W, owner))
+            n = int(_compact(rows, cols, face, bary, xyz, normal, K, W, owner,
+                             per_texel_normals))
         del owner
         if extra:
             fe = cand[pick]
@@ -333,12 +346,21 @@ def rasterize_fast(W, H, Fc, uv, Vt, small_faces=True) -> tuple:
             face[sl] = fe
             bary[sl] = np.float32(1.0 / 3.0)
             xyz[sl] = Vt[Fc[fe]].mean(axis=1)
-            _normals(Vt, Fc, fe, normal[sl])
+            if per_texel_normals:
+                _normals(Vt, Fc, fe, normal[sl])
+            else:
+                _normals(Vt, Fc, fe, fe_n := np.empty((extra, 3)))
+                normal[fe] = fe_n
     total = n + extra
     out = [rows, cols, xyz, normal, face, bary]
+    if not per_texel_normals:
+        out = [rows, cols, xyz, face, bary]
     if total < n_alloc:
         # views when little is wasted; copies (and the big buffers freed) otherwise
         keep_view = n_alloc - total <= n_alloc // 16
         out = [a[:total] if keep_view else a[:total].copy() for a in out]
-    rows, cols, xyz, normal, face, bary = out
+    if per_texel_normals:
+        rows, cols, xyz, normal, face, bary = out
+    else:
+        rows, cols, xyz, face, bary = out
     return rows, cols, xyz, normal, face, bary, mesh_area, overlaps, extra

@@ -160,14 +160,15 @@ CHUNK = 64   # texels of a face processed together, view by view (their samples 
 
 
 @njit(parallel=True, error_model="numpy", fastmath=_FAST)
-def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, normal,
+def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                view_R, view_t, view_C, view_f, view_wh, view_cam, pix_off, maps,
                cam_kind, cam_meta, cam_table,
                max_angle_cos, border_margin, border_ramp, edge_margin, edge_ramp,
                depth_tol_rel, bilinear, g_ref, view_base,
                acc, best, best_view, want_median, med, counters):
     """Fuse the texels of faces ``face_start[f] .. + face_count[f]`` (indices into
-    ``order``, which lists texel indices grouped by face) over all views given.
+    ``order``, which lists texel indices grouped by face) over all views given; every
+    texel of face f has its unit normal ``face_n[f]`` (geometric, per face).
 
     ``maps`` (P, 3) float32: per pixel the image (°C), depth (m) and depth-edge distance
     (px), view k's pixels (row-major) from ``pix_off[k]``.
@@ -198,7 +199,6 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, norma
         cand = np.empty(n_views, np.int64)
         samples = np.empty((CHUNK, n_views if want_median else 1), np.float64)
         X = np.empty((CHUNK, 3))
-        N = np.empty((CHUNK, 3))
         la = np.empty((CHUNK, 4))          # sum w, sum w T, sum w T², n
         lb = np.empty((CHUNK, 5))          # best w, T, cos, distance of this call
         lk = np.empty(CHUNK, np.int64)     # best view of this call, -1 if none
@@ -242,6 +242,7 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, norma
                 nc += 1
             t0 = face_start[f]
             t1 = t0 + face_count[f]
+            N0, N1, N2 = face_n[f, 0], face_n[f, 1], face_n[f, 2]
             for c in range(nc):
                 cnt[cand[c], C_CAND] += t1 - t0
             for q0 in range(t0, t1, CHUNK):
@@ -250,7 +251,6 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, norma
                     i = order[q0 + j]
                     for e in range(3):
                         X[j, e] = xyz[i, e]
-                        N[j, e] = normal[i, e]
                     for e in range(4):
                         la[j, e] = acc[i, e]
                     lb[j, 0] = best[i, 0]
@@ -277,7 +277,7 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz, norma
                         dz = Cz - X[j, 2]
                         d2 = dx * dx + dy * dy + dz * dz
                         dist = math.sqrt(d2)
-                        dn = dx * N[j, 0] + dy * N[j, 1] + dz * N[j, 2]
+                        dn = dx * N0 + dy * N1 + dz * N2
                         if not (dn > max_angle_cos * dist and dist > 1e-12):
                             n_ang += 1
                             continue

@@ -222,7 +222,7 @@ def _face_groups(surface):
     centre (+1 mm), for culling whole faces per view."""
     from .fusion_kernel import face_spheres
 
-    xyz, normal, face = surface.xyz, surface.normal, surface.face
+    xyz, face = surface.xyz, surface.face
     order = np.argsort(face, kind="stable")       # texels come sorted by face: ~linear
     sf = face[order]
     if len(sf):
@@ -231,7 +231,7 @@ def _face_groups(surface):
     else:
         start = count = np.zeros(0, np.int64)
     fc, fr = face_spheres(np.ascontiguousarray(xyz, dtype=np.float64), order, start, count)
-    fn = np.ascontiguousarray(normal[order[start]], dtype=np.float64)
+    fn = np.ascontiguousarray(surface.normals_of(order[start]), dtype=np.float64)
     # visit faces in Morton (Z-curve) order of their centres: neighbouring faces read
     # neighbouring pixels of each view's maps, so those stay in the CPU caches
     z = _morton(fc)
@@ -293,7 +293,7 @@ def _depth_batches(views, caster, batch):
         yield [j], [depth_map(views[j], caster)]
 
 
-MAP_BUDGET = 1 << 31     # bytes of per-view maps (image, depth, edge distance) held at once
+MAP_BUDGET = 1 << 29     # bytes of per-view maps (image, depth, edge distance) held at once
 FACE_CHUNK = 1 << 16     # faces per kernel call (progress and cancel granularity)
 
 
@@ -336,7 +336,6 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
     if K and nv:
         order, start, count, fc, fr, fn = _face_groups(surface)
         xyz = np.ascontiguousarray(surface.xyz, dtype=np.float64)
-        normal = np.ascontiguousarray(surface.normal, dtype=np.float64)
         per_view = [v.camera.width * v.camera.height * 12 for v in views]
         groups, cur, size = [], [], 0
         for k, b in enumerate(per_view):
@@ -386,7 +385,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
             for c0 in range(0, len(start), FACE_CHUNK):
                 sl = slice(c0, c0 + FACE_CHUNK)
                 cnt = np.zeros((n_blocks, len(grp), N_COUNTERS), np.int64)
-                fuse_faces(start[sl], count[sl], order, fc[sl], fr[sl], fn[sl], xyz, normal,
+                fuse_faces(start[sl], count[sl], order, fc[sl], fr[sl], fn[sl], xyz,
                            va["view_R"], va["view_t"], va["view_C"], va["view_f"],
                            va["view_wh"], va["view_cam"], off, maps,
                            va["cam_kind"], va["cam_meta"], va["cam_table"],

@@ -234,3 +234,26 @@ def test_fixed_point_matches_atlas():
     from addon import atlas_raster
 
     assert atlas_raster._SUB_BITS == A._SUB_BITS and atlas_raster._SUB == A._SUB
+
+
+@pytest.mark.parametrize("small_faces", [True, False])
+def test_atlas_rasterize_keeps_normals_per_face(small_faces):
+    """addon.atlas.rasterize stores one normal per face; TexelSurface.normal (and
+    normals_of) give every texel exactly the reference's per-texel normal, extras and a
+    tile (faces=) included, and the other fields are the reference's."""
+    V, F = bumpy_grid(70)
+    at = A.unwrap(V, F, texture_size=128)
+    ref = rasterize_reference(at, small_faces=small_faces)
+    got = A.rasterize(at, small_faces=small_faces)
+    assert got.texel_normal is None and got.face_normals.shape == (len(at.faces), 3)
+    assert not small_faces or got.extra > 0
+    for name in ("rows", "cols", "xyz", "face", "bary"):
+        assert np.array_equal(getattr(got, name), getattr(ref, name)), name
+    assert np.array_equal(got.normal, ref.normal)
+    idx = np.arange(0, len(ref), 7)
+    assert np.array_equal(got.normals_of(idx), ref.normal[idx])
+    tile = np.arange(len(at.faces))[::3]
+    ref_t = rasterize_reference(at, small_faces=small_faces, faces=tile)
+    got_t = A.rasterize(at, small_faces=small_faces, faces=tile)
+    assert np.array_equal(got_t.face, ref_t.face)
+    assert np.array_equal(got_t.normal, ref_t.normal)
