@@ -385,6 +385,19 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                         med[i] = 0.5 * (s[(ns - 1) // 2] + s[ns // 2])
 
 
+@njit(error_model="numpy")
+def pack_maps(maps, start, image, depth, edge):
+    """maps[start + p] = (image, depth, edge)[p] for the pixels p of one view (row-major,
+    any float dtype in; float32 out)."""
+    img = image.reshape(-1)
+    dep = depth.reshape(-1)
+    edg = edge.reshape(-1)
+    for p in range(img.shape[0]):
+        maps[start + p, 0] = img[p]
+        maps[start + p, 1] = dep[p]
+        maps[start + p, 2] = edg[p]
+
+
 def _cache_per_module(dispatcher):
     """Cache compiled code on disk (next to this file, as numba's cache=True does), keyed by
     the module's import name too: the same file imported as ``addon.fusion_kernel`` (tests,
@@ -412,3 +425,4 @@ def _cache_per_module(dispatcher):
 
 _cache_per_module(fuse_faces)
 _cache_per_module(face_spheres)
+_cache_per_module(pack_maps)

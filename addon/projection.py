@@ -309,7 +309,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
     ``map_cache`` (a dict the caller keeps) holds the maps between calls on parts of one
     atlas (tiles), so depth maps are computed once; ``g_ref`` (m/px) fixes the weights'
     normalisation (default: from this surface; it cancels in every fused value)."""
-    from .fusion_kernel import N_COUNTERS, fuse_faces
+    from .fusion_kernel import N_COUNTERS, fuse_faces, pack_maps
     from .zbuffer import edge_distances
 
     params = params or ProjectionParams()
@@ -371,10 +371,12 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                     for j, D, E in zip(js, Ds, Es):
                         k = grp[j]
                         W, H = views[k].camera.width, views[k].camera.height
-                        s = slice(off[j], off[j] + W * H)
-                        maps[s, 0] = np.asarray(images[k], dtype=np.float32).reshape(-1)
-                        maps[s, 1] = D.reshape(-1)
-                        maps[s, 2] = E.reshape(-1)
+                        img_k = np.ascontiguousarray(images[k], dtype=np.float32)
+                        if img_k.shape != (H, W):
+                            raise ValueError(f"image {k} is {img_k.shape[::-1]} px, its "
+                                             f"camera {W} x {H}")
+                        pack_maps(maps, int(off[j]), img_k, np.ascontiguousarray(D),
+                                  np.ascontiguousarray(E))
                         done += 1
                     t_maps += time.perf_counter() - t
                     yield done, total

@@ -7,6 +7,7 @@ Blender operator and the batch script call ``run`` and build the scene from its 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -96,10 +97,37 @@ def run(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: str,
             raise KeyboardInterrupt("projection cancelled")
 
 
+@contextlib.contextmanager
+def _no_huge_page_stalls():
+    """numpy asks Linux for transparent huge pages on large arrays (madvise). Where the
+    kernel then compacts memory synchronously (THP defrag "madvise", the common default)
+    and the page cache is full, first touches of fresh arrays stalled for 1-3 ms per MB
+    here (a 393 MB map buffer: 2.4 s); with normal pages 0.4 ms/MB, and the fusion kernel
+    ran no slower. Off while a job runs, restored after (numpy's private switch; nothing
+    happens where it is missing)."""
+    try:
+        from numpy.core import multiarray as ma
+    except ImportError:             # numpy 2
+        from numpy._core import multiarray as ma
+    switch = getattr(ma, "_set_madvise_hugepage", None)
+    old = switch(False) if switch is not None else None
+    try:
+        yield
+    finally:
+        if switch is not None:
+            switch(old)
+
+
 def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: str,
               options: TexturingOptions | None = None, exr_path: str | None = None,
               overwrite: bool = False, log=None):
     """Generator form of run: yields (stage, done, total) and returns the TexturingResult."""
+    with _no_huge_page_stalls():
+        return (yield from _run_steps(network, V, F, image_dir, options, exr_path,
+                                      overwrite, log))
+
+
+def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log):
     from .atlas import (gutter_fill, median_gsd, plan_tiles, rasterize,
                         tile_faces, unwrap)
     from .projection import ViewStats, reference_gsd

@@ -79,3 +79,34 @@ def test_memory_plan():
     # the full-size images alone do not fit: refused with the figures
     with pytest.raises(SurveyError, match="GB of memory"):
         plan_tiles(32768, 32768, available=22 * gb)
+
+
+def test_huge_page_switch_restored_after_a_job(survey, monkeypatch):
+    """The job turns numpy's huge-page madvise off while it runs and restores it after,
+    also when it fails (Blender's other numpy work is not affected)."""
+    from numpy.core import multiarray as ma
+
+    seen = []
+    import addon.texturing as tx
+
+    real = tx._run_steps
+
+    def spy(*a, **k):
+        seen.append(ma._set_madvise_hugepage(False))   # the state inside the job
+        return (yield from real(*a, **k))
+
+    monkeypatch.setattr(tx, "_run_steps", spy)
+    s = survey["scene"]
+    net = read_colmap(survey["sparse"])
+    for before in (True, False):
+        ma._set_madvise_hugepage(before)
+        run(net, s.vertices, s.faces, survey["colmap_celsius"], TexturingOptions(texture_size=256))
+        assert seen[-1] is False
+        assert ma._set_madvise_hugepage(before) is before
+    ma._set_madvise_hugepage(True)
+    n = len(seen)
+    with pytest.raises(SurveyError):
+        run(net, s.vertices, s.faces, survey["colmap_celsius"] + "_missing",
+            TexturingOptions(texture_size=256))
+    assert len(seen) == n + 1                           # it failed inside the job
+    assert ma._set_madvise_hugepage(True) is True
