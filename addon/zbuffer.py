@@ -123,97 +123,109 @@ def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl)
 
 @njit(parallel=True, error_model="numpy")
 def depth_maps(V, F, view_R, view_C, view_bins, pix_off, grids, starts, orders, pixs,
-               bin_start, D):
+               bin_start, D, n_blocks):
     """Depth maps of several views into D (float64, inf-initialised, view k at pix_off[k]).
 
     ``view_bins[k]`` selects the view's camera bins; the bins of camera b are
-    grids[b], starts[bin_start[b, 0]:...], orders/pixs[bin_start[b, 1]:...]."""
+    grids[b], starts[bin_start[b, 0]:...], orders/pixs[bin_start[b, 1]:...]. Views go in
+    ``n_blocks`` parallel blocks (one per thread)."""
     nv = view_R.shape[0]
     nvert = V.shape[0]
-    for k in prange(nv):
-        R = view_R[k]
-        C = view_C[k]
-        b = view_bins[k]
-        grid = grids[b]
-        ncell = int(grid[4]) * int(grid[5]) + 1
-        start = starts[bin_start[b, 0]:bin_start[b, 0] + ncell]
-        npx = bin_start[b, 2]
-        order = orders[bin_start[b, 1]:bin_start[b, 1] + npx]
-        pix = pixs[bin_start[b, 1]:bin_start[b, 1] + npx]
-        Dl = np.full(npx, np.inf)
-        off = pix_off[k]
-        gx0, gy0 = grid[0], grid[1]
-        gx1 = gx0 + grid[2] * grid[4]
-        gy1 = gy0 + grid[3] * grid[5]
+    # a block of views per thread, whose work arrays are allocated once (first touches of
+    # fresh memory are slow), not per view
+    nblk = max(1, min(nv, n_blocks))
+    per = (nv + nblk - 1) // nblk
+    for blk in prange(nblk):
         P = np.empty((nvert, 3))
         A = np.empty((nvert, 2))          # normalised coordinates (z > Z_NEAR only)
-        for v in range(nvert):
-            dx = V[v, 0] - C[0]
-            dy = V[v, 1] - C[1]
-            dz = V[v, 2] - C[2]
-            P[v, 0] = R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz
-            P[v, 1] = R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz
-            z = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
-            P[v, 2] = z
-            if z > Z_NEAR:
-                A[v, 0] = P[v, 0] / z
-                A[v, 1] = P[v, 1] / z
-        poly = np.empty((4, 3))
-        for f in range(F.shape[0]):
-            a = F[f, 0]
-            bb = F[f, 1]
-            c = F[f, 2]
-            za, zb, zc = P[a, 2], P[bb, 2], P[c, 2]
-            front = za > Z_NEAR and zb > Z_NEAR and zc > Z_NEAR
-            if front:
-                # outside the pixels' box: nothing to do (the common case, cheaply)
-                if (max(A[a, 0], A[bb, 0], A[c, 0]) < gx0 or min(A[a, 0], A[bb, 0], A[c, 0]) > gx1
-                        or max(A[a, 1], A[bb, 1], A[c, 1]) < gy0
-                        or min(A[a, 1], A[bb, 1], A[c, 1]) > gy1):
-                    continue
-            elif za <= Z_NEAR and zb <= Z_NEAR and zc <= Z_NEAR:
+        Dl = np.empty(np.int64(bin_start[:, 2].max()) if bin_start.shape[0] else 0)
+        for k in range(blk * per, min(nv, (blk + 1) * per)):
+            _depth_map(V, F, view_R[k], view_C[k], view_bins[k], pix_off[k], grids, starts,
+                       orders, pixs, bin_start, D, P, A, Dl)
+
+
+@njit(error_model="numpy")
+def _depth_map(V, F, R, C, b, off, grids, starts, orders, pixs, bin_start, D, P, A, Dl_all):
+    """One view's depth map into D[off:] (see depth_maps); P, A, Dl_all: work arrays."""
+    nvert = V.shape[0]
+    grid = grids[b]
+    ncell = int(grid[4]) * int(grid[5]) + 1
+    start = starts[bin_start[b, 0]:bin_start[b, 0] + ncell]
+    npx = bin_start[b, 2]
+    order = orders[bin_start[b, 1]:bin_start[b, 1] + npx]
+    pix = pixs[bin_start[b, 1]:bin_start[b, 1] + npx]
+    Dl = Dl_all[:npx]
+    Dl[:] = np.inf
+    gx0, gy0 = grid[0], grid[1]
+    gx1 = gx0 + grid[2] * grid[4]
+    gy1 = gy0 + grid[3] * grid[5]
+    for v in range(nvert):
+        dx = V[v, 0] - C[0]
+        dy = V[v, 1] - C[1]
+        dz = V[v, 2] - C[2]
+        P[v, 0] = R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz
+        P[v, 1] = R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz
+        z = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
+        P[v, 2] = z
+        if z > Z_NEAR:
+            A[v, 0] = P[v, 0] / z
+            A[v, 1] = P[v, 1] / z
+    poly = np.empty((4, 3))
+    for f in range(F.shape[0]):
+        a = F[f, 0]
+        bb = F[f, 1]
+        c = F[f, 2]
+        za, zb, zc = P[a, 2], P[bb, 2], P[c, 2]
+        front = za > Z_NEAR and zb > Z_NEAR and zc > Z_NEAR
+        if front:
+            # outside the pixels' box: nothing to do (the common case, cheaply)
+            if (max(A[a, 0], A[bb, 0], A[c, 0]) < gx0 or min(A[a, 0], A[bb, 0], A[c, 0]) > gx1
+                    or max(A[a, 1], A[bb, 1], A[c, 1]) < gy0
+                    or min(A[a, 1], A[bb, 1], A[c, 1]) > gy1):
                 continue
-            # plane of the triangle, camera frame
-            ux = P[bb, 0] - P[a, 0]
-            uy = P[bb, 1] - P[a, 1]
-            uz = P[bb, 2] - P[a, 2]
-            wx = P[c, 0] - P[a, 0]
-            wy = P[c, 1] - P[a, 1]
-            wz = P[c, 2] - P[a, 2]
-            nx_ = uy * wz - uz * wy
-            ny_ = uz * wx - ux * wz
-            nz_ = ux * wy - uy * wx
-            dc = nx_ * P[a, 0] + ny_ * P[a, 1] + nz_ * P[a, 2]
-            if front:
-                _raster_tri(A[a, 0], A[a, 1], A[bb, 0], A[bb, 1], A[c, 0], A[c, 1],
-                            nx_, ny_, nz_, dc, grid, start, pix, Dl)
-                continue
-            # clip against z = Z_NEAR (Sutherland-Hodgman), then fan
-            m = 0
-            idx = (a, bb, c)
-            for e in range(3):
-                p0 = idx[e]
-                p1 = idx[(e + 1) % 3]
-                z0 = P[p0, 2]
-                z1 = P[p1, 2]
-                if z0 > Z_NEAR:
-                    poly[m, 0] = P[p0, 0]
-                    poly[m, 1] = P[p0, 1]
-                    poly[m, 2] = z0
-                    m += 1
-                if (z0 > Z_NEAR) != (z1 > Z_NEAR):
-                    tt = (Z_NEAR - z0) / (z1 - z0)
-                    poly[m, 0] = P[p0, 0] + tt * (P[p1, 0] - P[p0, 0])
-                    poly[m, 1] = P[p0, 1] + tt * (P[p1, 1] - P[p0, 1])
-                    poly[m, 2] = Z_NEAR
-                    m += 1
-            for q in range(1, m - 1):
-                _raster_tri(poly[0, 0] / poly[0, 2], poly[0, 1] / poly[0, 2],
-                            poly[q, 0] / poly[q, 2], poly[q, 1] / poly[q, 2],
-                            poly[q + 1, 0] / poly[q + 1, 2], poly[q + 1, 1] / poly[q + 1, 2],
-                            nx_, ny_, nz_, dc, grid, start, pix, Dl)
-        for q in range(npx):
-            D[off + order[q]] = Dl[q]
+        elif za <= Z_NEAR and zb <= Z_NEAR and zc <= Z_NEAR:
+            continue
+        # plane of the triangle, camera frame
+        ux = P[bb, 0] - P[a, 0]
+        uy = P[bb, 1] - P[a, 1]
+        uz = P[bb, 2] - P[a, 2]
+        wx = P[c, 0] - P[a, 0]
+        wy = P[c, 1] - P[a, 1]
+        wz = P[c, 2] - P[a, 2]
+        nx_ = uy * wz - uz * wy
+        ny_ = uz * wx - ux * wz
+        nz_ = ux * wy - uy * wx
+        dc = nx_ * P[a, 0] + ny_ * P[a, 1] + nz_ * P[a, 2]
+        if front:
+            _raster_tri(A[a, 0], A[a, 1], A[bb, 0], A[bb, 1], A[c, 0], A[c, 1],
+                        nx_, ny_, nz_, dc, grid, start, pix, Dl)
+            continue
+        # clip against z = Z_NEAR (Sutherland-Hodgman), then fan
+        m = 0
+        idx = (a, bb, c)
+        for e in range(3):
+            p0 = idx[e]
+            p1 = idx[(e + 1) % 3]
+            z0 = P[p0, 2]
+            z1 = P[p1, 2]
+            if z0 > Z_NEAR:
+                poly[m, 0] = P[p0, 0]
+                poly[m, 1] = P[p0, 1]
+                poly[m, 2] = z0
+                m += 1
+            if (z0 > Z_NEAR) != (z1 > Z_NEAR):
+                tt = (Z_NEAR - z0) / (z1 - z0)
+                poly[m, 0] = P[p0, 0] + tt * (P[p1, 0] - P[p0, 0])
+                poly[m, 1] = P[p0, 1] + tt * (P[p1, 1] - P[p0, 1])
+                poly[m, 2] = Z_NEAR
+                m += 1
+        for q in range(1, m - 1):
+            _raster_tri(poly[0, 0] / poly[0, 2], poly[0, 1] / poly[0, 2],
+                        poly[q, 0] / poly[q, 2], poly[q, 1] / poly[q, 2],
+                        poly[q + 1, 0] / poly[q + 1, 2], poly[q + 1, 1] / poly[q + 1, 2],
+                        nx_, ny_, nz_, dc, grid, start, pix, Dl)
+    for q in range(npx):
+        D[off + order[q]] = Dl[q]
 
 
 @njit(nogil=True, error_model="numpy")
@@ -293,6 +305,8 @@ def _packed_bins(cams):
 
 def rasterised_depth_maps(views, V, F) -> list[np.ndarray]:
     """(H, W) float64 depth maps of views (all rasterisable), computed in parallel."""
+    from numba import get_num_threads
+
     from .network import unique_cameras
 
     cams, view_bins = unique_cameras(views)
@@ -305,7 +319,8 @@ def rasterised_depth_maps(views, V, F) -> list[np.ndarray]:
     depth_maps(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, np.int64),
                np.ascontiguousarray([v.R for v in views], dtype=np.float64).reshape(-1, 3, 3),
                np.ascontiguousarray([v.center for v in views], dtype=np.float64).reshape(-1, 3),
-               np.array(view_bins, np.int64), off, *packed[1:], bin_start, D)
+               np.array(view_bins, np.int64), off, *packed[1:], bin_start, D,
+               get_num_threads())
     return [D[o:o + n].reshape(v.camera.height, v.camera.width)
             for o, n, v in zip(off, sizes, views)]
 
@@ -313,7 +328,7 @@ def rasterised_depth_maps(views, V, F) -> list[np.ndarray]:
 def _cached():
     from .fusion_kernel import _cache_per_module
 
-    for fn in (depth_maps, edge_source):
+    for fn in (depth_maps, _depth_map, edge_source):
         _cache_per_module(fn)
 
 
