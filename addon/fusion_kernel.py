@@ -10,9 +10,10 @@ for the face's extent).
 Per-view data come flattened: ``maps`` (P, 3) float32 holds, per pixel, each view's image
 (°C, NaN = unusable), depth map (metres along the pixel-centre ray, inf = miss) and
 depth-edge distance (px) side by side (one cache line serves all three), row-major, view
-k's pixels from ``pix_off[k]``. Lens models are tables
-(addon.lens_table). Pixel convention: COLMAP (pixel (j, i) has its centre at
-(j + 0.5, i + 0.5)).
+k's pixels from ``pix_off[k]``. Lens models are tables (addon.lens_table), or closed forms
+for the radial-tangential pinhole models (``cam_poly``: reading a 4 MB table for every
+sample cost 40 % of the kernel's time). Pixel convention: COLMAP (pixel (j, i) has its
+centre at (j + 0.5, i + 0.5)).
 
 Accumulators (float64, updated in place, so a survey can be fused in groups of views):
 ``acc`` (K, 4) = sum w, sum w T, sum w T², n; ``best`` (K, 5) float32 = best w, T, angle (deg),
@@ -75,6 +76,32 @@ def _lens(kind, meta, table, c, x, y, z):
     v = (table[c, i, j, 1] * w00 + table[c, i, j + 1, 1] * w01
          + table[c, i + 1, j, 1] * w10 + table[c, i + 1, j + 1, 1] * w11)
     return u, v
+
+
+@njit(inline="always", error_model="numpy", fastmath=_FAST)
+def _lens_poly(poly, meta, table_n, c, x, y, z):
+    """Pixel (u, v) of camera-frame point (x, y, z) by camera c's closed-form model
+    (addon.lens_table.poly_params; no memory reads but the 13 coefficients), over the same
+    domain as its table (the grid box of meta, nodes 0..table_n-1); (nan, nan) outside."""
+    if not z > 1e-12:
+        return math.nan, math.nan
+    iz = 1.0 / z
+    a = x * iz
+    b = y * iz
+    fx = (a - meta[c, 0]) * meta[c, 5]
+    fy = (b - meta[c, 1]) * meta[c, 6]
+    if not (fx >= 0.0 and fy >= 0.0 and fx < table_n - 1 and fy < table_n - 1):
+        return math.nan, math.nan
+    s = a * a + b * b
+    num = 1.0 + s * (poly[c, 5] + s * (poly[c, 6] + s * poly[c, 7]))
+    den = 1.0 + s * (poly[c, 8] + s * (poly[c, 9] + s * poly[c, 10]))
+    rad = num / den - 1.0
+    p1 = poly[c, 11]
+    p2 = poly[c, 12]
+    ab = a * b
+    du = a * rad + 2.0 * p1 * ab + p2 * (s + 2.0 * a * a)
+    dv = b * rad + 2.0 * p2 * ab + p1 * (s + 2.0 * b * b)
+    return poly[c, 1] * (a + du) + poly[c, 3], poly[c, 2] * (b + dv) + poly[c, 4]
 
 
 @njit(inline="always", error_model="numpy", fastmath=_FAST)
@@ -162,7 +189,7 @@ CHUNK = 64   # texels of a face processed together, view by view (their samples 
 @njit(parallel=True, error_model="numpy", fastmath=_FAST)
 def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                view_R, view_t, view_C, view_f, view_wh, view_cam, pix_off, maps,
-               cam_kind, cam_meta, cam_table,
+               cam_kind, cam_meta, cam_table, cam_poly,
                max_angle_cos, border_margin, border_ramp, edge_margin, edge_ramp,
                depth_tol_rel, bilinear, g_ref, view_base,
                acc, best, best_view, want_median, med, counters):
@@ -265,6 +292,8 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                     R20, R21, R22 = view_R[k, 2, 0], view_R[k, 2, 1], view_R[k, 2, 2]
                     cam = view_cam[k]
                     kind = cam_kind[cam]
+                    closed = cam_poly[cam, 0] > 0.0
+                    table_n = cam_table.shape[1]
                     W = view_wh[k, 0]
                     H = view_wh[k, 1]
                     off = pix_off[k]
@@ -287,7 +316,10 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                         pcx = -(R00 * dx + R01 * dy + R02 * dz)
                         pcy = -(R10 * dx + R11 * dy + R12 * dz)
                         pcz = -(R20 * dx + R21 * dy + R22 * dz)
-                        u, v = _lens(kind, meta, cam_table, cam, pcx, pcy, pcz)
+                        if closed:
+                            u, v = _lens_poly(cam_poly, meta, table_n, cam, pcx, pcy, pcz)
+                        else:
+                            u, v = _lens(kind, meta, cam_table, cam, pcx, pcy, pcz)
                         if not (u >= 0.0 and v >= 0.0 and u < W and v < H):
                             n_out += 1
                             continue

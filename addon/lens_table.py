@@ -109,6 +109,46 @@ def lens_table(camera, n: int = N_NODES):
     return kind, meta, np.ascontiguousarray(px.reshape(n, n, 2), dtype=np.float64)
 
 
+#: Models the kernel projects in closed form (no table): radial (up to the rational k1..k6)
+#: and tangential terms, as COLMAP's. Their tables still give the grid box (domain).
+POLY_MODELS = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV", "FULL_OPENCV")
+N_POLY = 13
+
+
+def poly_params(camera) -> np.ndarray:
+    """(13,) float64 [1, fx, fy, cx, cy, k1, k2, k3, k4, k5, k6, p1, p2] of a POLY_MODELS
+    camera, for the kernel's closed-form projection
+
+        s = a² + b²,  rad = (1 + s (k1 + s (k2 + s k3))) / (1 + s (k4 + s (k5 + s k6))) - 1
+        u = fx (a + a rad + 2 p1 a b + p2 (s + 2 a²)) + cx
+        v = fy (b + b rad + 2 p2 a b + p1 (s + 2 b²)) + cy
+
+    ((a, b) = (X/Z, Y/Z), COLMAP pixel convention), i.e. CameraModel.img_from_cam to
+    rounding; all zeros (flag 0: use the table) for other models."""
+    out = np.zeros(N_POLY)
+    m = camera.model
+    if m not in POLY_MODELS:
+        return out
+    e = np.asarray(camera.extra_params, dtype=np.float64)
+    k = np.zeros(6)
+    p1 = p2 = 0.0
+    if m == "SIMPLE_RADIAL":
+        k[0] = e[0]
+    elif m == "RADIAL":
+        k[:2] = e[:2]
+    elif m == "OPENCV":
+        k[:2] = e[:2]
+        p1, p2 = e[2], e[3]
+    elif m == "FULL_OPENCV":
+        k[:2] = e[:2]
+        p1, p2 = e[2], e[3]
+        k[2:6] = e[4:8]
+    out[:5] = (1.0, camera.fx, camera.fy, camera.cx, camera.cy)
+    out[5:11] = k
+    out[11:13] = (p1, p2)
+    return out
+
+
 def lookup(kind: int, meta: np.ndarray, table: np.ndarray, pc: np.ndarray) -> np.ndarray:
     """numpy version of the kernel's lookup (for tests): camera-frame points (N, 3) ->
     pixels (N, 2), NaN where they do not project."""

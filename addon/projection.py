@@ -255,7 +255,7 @@ def _morton(points: np.ndarray, bits: int = 10) -> np.ndarray:
 
 def _view_arrays(views):
     """Per-view pose/intrinsics arrays and per-camera lens tables for the kernel."""
-    from .lens_table import lens_table
+    from .lens_table import lens_table, poly_params
     from .network import unique_cameras
 
     cams, view_cam = unique_cameras(views)
@@ -274,7 +274,8 @@ def _view_arrays(views):
         view_cam=np.array(view_cam, np.int64),
         cam_kind=np.array([t[0] for t in tables], np.int64),
         cam_meta=np.ascontiguousarray([t[1] for t in tables], dtype=np.float64),
-        cam_table=cam_table)
+        cam_table=cam_table,
+        cam_poly=np.ascontiguousarray([poly_params(c) for c in cams], dtype=np.float64))
 
 
 def _depth_batches(views, caster, batch):
@@ -390,7 +391,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                 fuse_faces(start[sl], count[sl], order, fc[sl], fr[sl], fn[sl], xyz,
                            va["view_R"], va["view_t"], va["view_C"], va["view_f"],
                            va["view_wh"], va["view_cam"], off, maps,
-                           va["cam_kind"], va["cam_meta"], va["cam_table"],
+                           va["cam_kind"], va["cam_meta"], va["cam_table"], va["cam_poly"],
                            cos_max, float(params.border_margin), float(params.border_ramp),
                            float(params.edge_margin), float(params.edge_ramp),
                            float(params.depth_tol_rel), params.sampling == "bilinear",

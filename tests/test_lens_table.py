@@ -48,3 +48,44 @@ def test_points_behind_or_far_outside_do_not_project(model):
         (px[:, 1] >= 0) & (px[:, 1] < cam.height)
     assert not inside.any()
     assert np.isnan(_lens(kind, kernel_meta(meta[None], table.shape[0]), table[None], 0, 0.1, 0.1, -1.0)[0])
+
+
+@pytest.mark.parametrize("model", lt.POLY_MODELS)
+def test_closed_form_matches_exact_model(model):
+    """The kernel's closed form for the radial-tangential models is the exact model (to
+    rounding, not the table's 1e-3 px), over exactly the table's domain."""
+    from addon.fusion_kernel import _lens_poly
+
+    cam = _cam(model)
+    kind, meta, table = lt.lens_table(cam)
+    poly = lt.poly_params(cam)
+    assert poly[0] == 1.0 and kind == lt.PLANE
+    km = kernel_meta(meta[None], table.shape[0])
+    pts, _ = _cone_points(model)
+    rng = np.random.default_rng(3)
+    pts = np.concatenate([pts, rng.normal(size=(300, 3)) * [1.0, 1.0, 0.3]])  # some behind
+    exact = cam.img_from_cam(pts)
+    table_px = lt.lookup(kind, meta, table, pts)
+    n_in = 0
+    for p, e, t in zip(pts, exact, table_px):
+        u, v = _lens_poly(poly[None], km, table.shape[0], 0, *p)
+        if np.isnan(t[0]):                       # outside the table's domain: nothing
+            assert np.isnan(u) and np.isnan(v)
+            continue
+        n_in += 1
+        scale = max(1.0, abs(e[0]), abs(e[1]))
+        assert abs(u - e[0]) <= 1e-9 * scale and abs(v - e[1]) <= 1e-9 * scale, (p, u, v, e)
+    assert n_in > 300
+    # every distortion coefficient is used (a changed one moves the pixel)
+    p = np.array([0.3, -0.2, 1.0])
+    base = _lens_poly(poly[None], km, table.shape[0], 0, *p)
+    for i in range(5, 13):
+        if poly[i] != 0.0:
+            q = poly.copy()
+            q[i] *= 1.5
+            assert abs(_lens_poly(q[None], km, table.shape[0], 0, *p)[0] - base[0]) > 1e-6
+
+
+def test_other_models_use_the_table():
+    assert lt.poly_params(_cam("OPENCV_FISHEYE"))[0] == 0.0
+    assert lt.poly_params(_cam("FOV"))[0] == 0.0
