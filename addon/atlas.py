@@ -27,7 +27,9 @@ Conventions
     1024 request gave 1288 x 1284); an exact ``texture_size`` is therefore reached by
     repacking the charts (as a UV mesh, ``add_uv_mesh``, which is fast) with a fixed
     resolution and a texels-per-unit 10 % above the coarse packing's, scaled (then lower
-    steps while nothing fits: usually one repack, ~4 s for 1 M faces). That packer rounds each
+    steps while nothing fits: usually one repack, ~4 s for 1 M faces); first, though, one
+    pass at the scale where the mesh area fills ``DIRECT_FILL`` of the texture is tried,
+    which usually fits and is then kept. That packer rounds each
     chart's scale a little (~0.5 %), so ``texel_size`` is then the effective, area-weighted
     value sqrt(3D area / UV area in texels). At a fixed resolution xatlas fills only ~60 %
     of the texture with many small charts.
@@ -49,6 +51,8 @@ __all__ = [
     "estimate_bytes", "check_memory", "available_memory", "median_gsd", "gsd_pixels",
 ]
 
+DIRECT_FILL = 0.62        # share of a fixed-size texture the mesh area fills, first try,
+DIRECT_USED = 0.68        # kept when xatlas' packing used at least this share
 BLOCK_FACES = 2048        # faces per xatlas mesh block (see the module docstring)
 CHART_FACES = 200         # chart area cap, in median face areas
 MIN_TEXTURE = 16
@@ -307,7 +311,19 @@ def unwrap(V, F, texel_size: float | None = None, texture_size: int | None = Non
                      "--texture-size, or leave one of them out.")
         return _assemble(V, F, faces, vmap, uvt, chart, S, S, texel_size, padding)
 
-    # texture_size only: charts once (coarse scale), then repack at a searched scale.
+    # texture_size only. First try charts and packing in one xatlas pass at the scale where
+    # the mesh area fills DIRECT_FILL of the texture; keep it when it fits and xatlas used
+    # at least DIRECT_USED of the texture (many small charts, as on photogrammetry meshes,
+    # rarely pack denser: the reference benchmark, 3.2 s for 5.7 mm texels, where charts
+    # at a coarse scale and a repack took 6.3 s for 5.9 mm). A few large charts pack
+    # denser: then the search below.
+    tpu_d = math.sqrt(DIRECT_FILL * (S - 2 * padding) ** 2 / total)
+    atl, faces, vmap, uvt, chart = _chart_pass(V, F, area, padding, tpu_d, S)
+    if (atl.atlas_count == 1 and not (chart == -2).any() and max(atl.width, atl.height) <= S
+            and float(atl.utilization) >= DIRECT_USED):
+        ts = _effective_texel_size(V[vmap], faces, uvt, area)
+        return _assemble(V, F, faces, vmap, uvt, chart, S, S, ts or 1.0 / tpu_d, padding)
+    # else charts once (coarse scale), then repack at a searched scale.
     tpu0 = math.sqrt(0.5 * min(S, 1024) ** 2 / total)
     atl, faces, vmap, uvt, chart = _chart_pass(V, F, area, padding, tpu0, 0)
     tpu1 = float(atl.texels_per_unit)
