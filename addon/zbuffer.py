@@ -83,9 +83,27 @@ def can_rasterise(camera) -> bool:
 
 
 @njit(inline="always", error_model="numpy")
-def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl):
+def _plane(P, a, bb, c):
+    """Plane n · X = dc of camera-frame triangle P[a], P[bb], P[c] (n = (b - a) x (c - a))."""
+    ux = P[bb, 0] - P[a, 0]
+    uy = P[bb, 1] - P[a, 1]
+    uz = P[bb, 2] - P[a, 2]
+    wx = P[c, 0] - P[a, 0]
+    wy = P[c, 1] - P[a, 1]
+    wz = P[c, 2] - P[a, 2]
+    nx_ = uy * wz - uz * wy
+    ny_ = uz * wx - ux * wz
+    nz_ = ux * wy - uy * wx
+    return nx_, ny_, nz_, nx_ * P[a, 0] + ny_ * P[a, 1] + nz_ * P[a, 2]
+
+
+@njit(inline="always", error_model="numpy")
+def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl, P, ia, ib,
+                ic):
     """Rasterise one projected triangle (a, b, c in normalised coordinates) whose plane in
-    the camera frame is n · P = dc into the cell-ordered depth buffer Dl."""
+    the camera frame is n · P = dc into the cell-ordered depth buffer Dl. With ia >= 0 the
+    plane is not given but computed, at the first pixel inside, from camera-frame vertices
+    P[ia], P[ib], P[ic] (most small triangles cover no pixel centre)."""
     area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
     if area == 0.0:
         return
@@ -113,6 +131,9 @@ def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl)
             e2 = s * ((ax - cx) * (py - cy) - (ay - cy) * (px - cx))
             if e0 < 0.0 or e1 < 0.0 or e2 < 0.0:
                 continue
+            if ia >= 0:
+                nx_, ny_, nz_, dc = _plane(P, ia, ib, ic)
+                ia = -1
             den = nx_ * pix[q, 2] + ny_ * pix[q, 3] + nz_ * pix[q, 4]
             if den == 0.0:
                 continue
@@ -185,21 +206,11 @@ def _depth_map(V, F, R, C, b, off, grids, starts, orders, pixs, bin_start, D, P,
                 continue
         elif za <= Z_NEAR and zb <= Z_NEAR and zc <= Z_NEAR:
             continue
-        # plane of the triangle, camera frame
-        ux = P[bb, 0] - P[a, 0]
-        uy = P[bb, 1] - P[a, 1]
-        uz = P[bb, 2] - P[a, 2]
-        wx = P[c, 0] - P[a, 0]
-        wy = P[c, 1] - P[a, 1]
-        wz = P[c, 2] - P[a, 2]
-        nx_ = uy * wz - uz * wy
-        ny_ = uz * wx - ux * wz
-        nz_ = ux * wy - uy * wx
-        dc = nx_ * P[a, 0] + ny_ * P[a, 1] + nz_ * P[a, 2]
-        if front:
+        if front:    # the plane is computed only if a pixel centre is inside
             _raster_tri(A[a, 0], A[a, 1], A[bb, 0], A[bb, 1], A[c, 0], A[c, 1],
-                        nx_, ny_, nz_, dc, grid, start, pix, Dl)
+                        0.0, 0.0, 0.0, 0.0, grid, start, pix, Dl, P, a, bb, c)
             continue
+        nx_, ny_, nz_, dc = _plane(P, a, bb, c)     # of the triangle, camera frame
         # clip against z = Z_NEAR (Sutherland-Hodgman), then fan
         m = 0
         idx = (a, bb, c)
@@ -223,7 +234,7 @@ def _depth_map(V, F, R, C, b, off, grids, starts, orders, pixs, bin_start, D, P,
             _raster_tri(poly[0, 0] / poly[0, 2], poly[0, 1] / poly[0, 2],
                         poly[q, 0] / poly[q, 2], poly[q, 1] / poly[q, 2],
                         poly[q + 1, 0] / poly[q + 1, 2], poly[q + 1, 1] / poly[q + 1, 2],
-                        nx_, ny_, nz_, dc, grid, start, pix, Dl)
+                        nx_, ny_, nz_, dc, grid, start, pix, Dl, P, -1, -1, -1)
     for q in range(npx):
         D[off + order[q]] = Dl[q]
 
