@@ -199,9 +199,10 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
 
     ``maps`` (P, 3) float32: per pixel the image (°C), depth (m) and depth-edge distance
     (px), view k's pixels (row-major) from ``pix_off[k]``.
-    ``counters`` (n_blocks, n_views, N_COUNTERS) int64; faces are split into n_blocks
-    contiguous blocks, one per parallel task. ``view_base`` is added to view indices stored
-    in ``best_view`` (views fused in groups).
+    ``counters`` (n_blocks, n_views, N_COUNTERS) int64 (C_CAND is left for the caller: the
+    sum of the others, as every candidate sample is used or rejected once); faces are split
+    into n_blocks contiguous blocks, one per parallel task. ``view_base`` is added to view
+    indices stored in ``best_view`` (views fused in groups).
 
     A face's texels go in chunks of CHUNK; within a chunk the views are the outer loop, so
     one view's maps stay in the L1 cache for the chunk, while each texel still sums its
@@ -270,8 +271,6 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
             t0 = face_start[f]
             t1 = t0 + face_count[f]
             N0, N1, N2 = face_n[f, 0], face_n[f, 1], face_n[f, 2]
-            for c in range(nc):
-                cnt[cand[c], C_CAND] += t1 - t0
             for q0 in range(t0, t1, CHUNK):
                 m = min(CHUNK, t1 - q0)
                 for j in range(m):
@@ -389,13 +388,15 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                             lb[j, 1] = T
                             lb[j, 2] = cs
                             lb[j, 3] = dist
-                    cnt[k, C_ANGLE] += n_ang
-                    cnt[k, C_OUTSIDE] += n_out
-                    cnt[k, C_BORDER] += n_bor
-                    cnt[k, C_OCCLUDED] += n_occ
-                    cnt[k, C_EDGE] += n_edg
-                    cnt[k, C_MASKED] += n_msk
+                    # every sample lands in one counter: candidates = their sum (later)
                     cnt[k, C_USED] += n_use
+                    if n_use != m:
+                        cnt[k, C_ANGLE] += n_ang
+                        cnt[k, C_OUTSIDE] += n_out
+                        cnt[k, C_BORDER] += n_bor
+                        cnt[k, C_OCCLUDED] += n_occ
+                        cnt[k, C_EDGE] += n_edg
+                        cnt[k, C_MASKED] += n_msk
                 # --- back to the texels
                 for j in range(m):
                     i = order[q0 + j]

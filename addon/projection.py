@@ -398,6 +398,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                            float(g_ref), int(grp[0]), acc, best, best_view, want_median,
                            med, cnt)
                 counts[grp] += cnt.sum(axis=0)
+                counts[grp, 0] = counts[grp, 1:].sum(axis=1)   # candidates: all outcomes
                 done += 1
                 t_kernel += time.perf_counter() - t
                 yield done, total
