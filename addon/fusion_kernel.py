@@ -93,9 +93,10 @@ def _lens_poly(poly, meta, table_n, c, x, y, z):
     if not (fx >= 0.0 and fy >= 0.0 and fx < table_n - 1 and fy < table_n - 1):
         return math.nan, math.nan
     s = a * a + b * b
-    num = 1.0 + s * (poly[c, 5] + s * (poly[c, 6] + s * poly[c, 7]))
-    den = 1.0 + s * (poly[c, 8] + s * (poly[c, 9] + s * poly[c, 10]))
-    rad = num / den - 1.0
+    rad = s * (poly[c, 5] + s * (poly[c, 6] + s * poly[c, 7]))
+    if poly[c, 8] != 0.0 or poly[c, 9] != 0.0 or poly[c, 10] != 0.0:   # FULL_OPENCV
+        den = 1.0 + s * (poly[c, 8] + s * (poly[c, 9] + s * poly[c, 10]))
+        rad = (1.0 + rad) / den - 1.0
     p1 = poly[c, 11]
     p2 = poly[c, 12]
     ab = a * b

@@ -120,6 +120,7 @@ def poly_params(camera) -> np.ndarray:
     camera, for the kernel's closed-form projection
 
         s = a² + b²,  rad = (1 + s (k1 + s (k2 + s k3))) / (1 + s (k4 + s (k5 + s k6))) - 1
+              (= s (k1 + s (k2 + s k3)) when k4 = k5 = k6 = 0: no division)
         u = fx (a + a rad + 2 p1 a b + p2 (s + 2 a²)) + cx
         v = fy (b + b rad + 2 p2 a b + p1 (s + 2 b²)) + cy
 
