@@ -79,30 +79,50 @@ def _lens(kind, meta, table, c, x, y, z):
 
 
 @njit(inline="always", error_model="numpy", fastmath=_FAST)
-def _lens_poly(poly, meta, table_n, c, x, y, z):
-    """Pixel (u, v) of camera-frame point (x, y, z) by camera c's closed-form model
-    (addon.lens_table.poly_params; no memory reads but the 13 coefficients), over the same
-    domain as its table (the grid box of meta, nodes 0..table_n-1); (nan, nan) outside."""
+def _poly_consts(poly, meta, table_n, c):
+    """Camera c's closed-form lens constants as a tuple of floats (loaded once per view,
+    not per sample): grid box x0, y0, 1/step x, 1/step y, last node, then fx, fy, cx, cy,
+    k1..k6, p1, p2 (addon.lens_table.poly_params) and 1.0 if k4..k6 are not all zero."""
+    rational = 1.0 if (poly[c, 8] != 0.0 or poly[c, 9] != 0.0 or poly[c, 10] != 0.0) else 0.0
+    return (meta[c, 0], meta[c, 1], meta[c, 5], meta[c, 6], float(table_n - 1),
+            poly[c, 1], poly[c, 2], poly[c, 3], poly[c, 4], poly[c, 5], poly[c, 6],
+            poly[c, 7], poly[c, 8], poly[c, 9], poly[c, 10], poly[c, 11], poly[c, 12],
+            rational)
+
+
+@njit(inline="always", error_model="numpy", fastmath=_FAST)
+def _lens_closed(lc, x, y, z):
+    """Pixel (u, v) of camera-frame point (x, y, z) by a closed-form model (constants lc
+    from _poly_consts), over the same domain as its table (the grid box); (nan, nan)
+    outside."""
     if not z > 1e-12:
         return math.nan, math.nan
     iz = 1.0 / z
     a = x * iz
     b = y * iz
-    fx = (a - meta[c, 0]) * meta[c, 5]
-    fy = (b - meta[c, 1]) * meta[c, 6]
-    if not (fx >= 0.0 and fy >= 0.0 and fx < table_n - 1 and fy < table_n - 1):
+    gx = (a - lc[0]) * lc[2]
+    gy = (b - lc[1]) * lc[3]
+    if not (gx >= 0.0 and gy >= 0.0 and gx < lc[4] and gy < lc[4]):
         return math.nan, math.nan
     s = a * a + b * b
-    rad = s * (poly[c, 5] + s * (poly[c, 6] + s * poly[c, 7]))
-    if poly[c, 8] != 0.0 or poly[c, 9] != 0.0 or poly[c, 10] != 0.0:   # FULL_OPENCV
-        den = 1.0 + s * (poly[c, 8] + s * (poly[c, 9] + s * poly[c, 10]))
+    rad = s * (lc[9] + s * (lc[10] + s * lc[11]))
+    if lc[17] != 0.0:                                  # FULL_OPENCV's rational model
+        den = 1.0 + s * (lc[12] + s * (lc[13] + s * lc[14]))
         rad = (1.0 + rad) / den - 1.0
-    p1 = poly[c, 11]
-    p2 = poly[c, 12]
+    p1 = lc[15]
+    p2 = lc[16]
     ab = a * b
     du = a * rad + 2.0 * p1 * ab + p2 * (s + 2.0 * a * a)
     dv = b * rad + 2.0 * p2 * ab + p1 * (s + 2.0 * b * b)
-    return poly[c, 1] * (a + du) + poly[c, 3], poly[c, 2] * (b + dv) + poly[c, 4]
+    return lc[5] * (a + du) + lc[7], lc[6] * (b + dv) + lc[8]
+
+
+@njit(inline="always", error_model="numpy", fastmath=_FAST)
+def _lens_poly(poly, meta, table_n, c, x, y, z):
+    """Pixel (u, v) of camera-frame point (x, y, z) by camera c's closed-form model
+    (addon.lens_table.poly_params; no memory reads but the 13 coefficients), over the same
+    domain as its table (the grid box of meta, nodes 0..table_n-1); (nan, nan) outside."""
+    return _lens_closed(_poly_consts(poly, meta, table_n, c), x, y, z)
 
 
 @njit(inline="always", error_model="numpy", fastmath=_FAST)
@@ -135,7 +155,7 @@ def _nearest(m, ch, off, W, H, u, v):
     i = int(v)
     if j >= W or i >= H:
         return math.nan
-    return np.float64(m[off + i * W + j, ch])
+    return np.float64(m[np.uint64(off + i * W + j), ch])
 
 
 @njit(parallel=True, error_model="numpy")
@@ -293,9 +313,12 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                     cam = view_cam[k]
                     kind = cam_kind[cam]
                     closed = cam_poly[cam, 0] > 0.0
-                    table_n = cam_table.shape[1]
+                    lc = _poly_consts(cam_poly, meta, cam_table.shape[1], cam)
                     W = view_wh[k, 0]
                     H = view_wh[k, 1]
+                    one = np.uint64(1)
+                    Wu = np.uint64(W)
+                    Wu1 = np.uint64(W + 1)
                     off = pix_off[k]
                     ifk = inv_f[k]
                     gk = gf2[k]
@@ -317,7 +340,7 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                         pcy = -(R10 * dx + R11 * dy + R12 * dz)
                         pcz = -(R20 * dx + R21 * dy + R22 * dz)
                         if closed:
-                            u, v = _lens_poly(cam_poly, meta, table_n, cam, pcx, pcy, pcz)
+                            u, v = _lens_closed(lc, pcx, pcy, pcz)
                         else:
                             u, v = _lens(kind, meta, cam_table, cam, pcx, pcy, pcz)
                         if not (u >= 0.0 and v >= 0.0 and u < W and v < H):
@@ -342,9 +365,12 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                         w10 = (1 - fx) * fy
                         w11 = fx * fy
                         if inb:
-                            Dp = (np.float64(maps[p, 1]) * w00 + np.float64(maps[p + 1, 1]) * w01
-                                  + np.float64(maps[p + W, 1]) * w10
-                                  + np.float64(maps[p + W + 1, 1]) * w11)
+                            # unsigned indices: no negative-index wrap-around code
+                            pu = np.uint64(p)
+                            Dp = (np.float64(maps[pu, 1]) * w00
+                                  + np.float64(maps[pu + one, 1]) * w01
+                                  + np.float64(maps[pu + Wu, 1]) * w10
+                                  + np.float64(maps[pu + Wu1, 1]) * w11)
                         else:
                             Dp = math.nan
                         if not math.isfinite(Dp):
@@ -361,10 +387,11 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                             continue
                         if bilinear:
                             if inb:
-                                T = (np.float64(maps[p, 0]) * w00
-                                     + np.float64(maps[p + 1, 0]) * w01
-                                     + np.float64(maps[p + W, 0]) * w10
-                                     + np.float64(maps[p + W + 1, 0]) * w11)
+                                pu = np.uint64(p)
+                                T = (np.float64(maps[pu, 0]) * w00
+                                     + np.float64(maps[pu + one, 0]) * w01
+                                     + np.float64(maps[pu + Wu, 0]) * w10
+                                     + np.float64(maps[pu + Wu1, 0]) * w11)
                             else:
                                 T = math.nan
                         else:
