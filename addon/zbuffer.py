@@ -99,11 +99,12 @@ def _plane(P, a, bb, c):
 
 @njit(inline="always", error_model="numpy")
 def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl, P, ia, ib,
-                ic):
+                ic, lazy):
     """Rasterise one projected triangle (a, b, c in normalised coordinates) whose plane in
-    the camera frame is n · P = dc into the cell-ordered depth buffer Dl. With ia >= 0 the
+    the camera frame is n · P = dc into the cell-ordered depth buffer Dl. With ``lazy`` the
     plane is not given but computed, at the first pixel inside, from camera-frame vertices
-    P[ia], P[ib], P[ic] (most small triangles cover no pixel centre)."""
+    P[ia], P[ib], P[ic] (most small triangles cover no pixel centre). Indices are unsigned
+    where they can be (numba adds negative-index wrap-around code to signed ones)."""
     area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
     if area == 0.0:
         return
@@ -122,7 +123,8 @@ def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl,
     j1 = min(j1, gny - 1)
     for j in range(j0, j1 + 1):
         # the pixels of cells i0..i1 of cell row j are one run
-        for q in range(start[j * gnx + i0], start[j * gnx + i1 + 1]):
+        for qs in range(start[np.uint64(j * gnx + i0)], start[np.uint64(j * gnx + i1 + 1)]):
+            q = np.uint64(qs)
             px = pix[q, 0]
             py = pix[q, 1]
             # inclusive edge tests (both triangles of a shared edge claim it: no cracks)
@@ -131,9 +133,9 @@ def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl,
             e2 = s * ((ax - cx) * (py - cy) - (ay - cy) * (px - cx))
             if e0 < 0.0 or e1 < 0.0 or e2 < 0.0:
                 continue
-            if ia >= 0:
+            if lazy:
                 nx_, ny_, nz_, dc = _plane(P, ia, ib, ic)
-                ia = -1
+                lazy = False
             den = nx_ * pix[q, 2] + ny_ * pix[q, 3] + nz_ * pix[q, 4]
             if den == 0.0:
                 continue
@@ -193,9 +195,9 @@ def _depth_map(V, F, R, C, b, off, grids, starts, orders, pixs, bin_start, D, P,
             A[v, 1] = P[v, 1] / z
     poly = np.empty((4, 3))
     for f in range(F.shape[0]):
-        a = F[f, 0]
-        bb = F[f, 1]
-        c = F[f, 2]
+        a = np.uint64(F[f, 0])
+        bb = np.uint64(F[f, 1])
+        c = np.uint64(F[f, 2])
         za, zb, zc = P[a, 2], P[bb, 2], P[c, 2]
         front = za > Z_NEAR and zb > Z_NEAR and zc > Z_NEAR
         if front:
@@ -208,7 +210,7 @@ def _depth_map(V, F, R, C, b, off, grids, starts, orders, pixs, bin_start, D, P,
             continue
         if front:    # the plane is computed only if a pixel centre is inside
             _raster_tri(A[a, 0], A[a, 1], A[bb, 0], A[bb, 1], A[c, 0], A[c, 1],
-                        0.0, 0.0, 0.0, 0.0, grid, start, pix, Dl, P, a, bb, c)
+                        0.0, 0.0, 0.0, 0.0, grid, start, pix, Dl, P, a, bb, c, True)
             continue
         nx_, ny_, nz_, dc = _plane(P, a, bb, c)     # of the triangle, camera frame
         # clip against z = Z_NEAR (Sutherland-Hodgman), then fan
@@ -234,7 +236,7 @@ def _depth_map(V, F, R, C, b, off, grids, starts, orders, pixs, bin_start, D, P,
             _raster_tri(poly[0, 0] / poly[0, 2], poly[0, 1] / poly[0, 2],
                         poly[q, 0] / poly[q, 2], poly[q, 1] / poly[q, 2],
                         poly[q + 1, 0] / poly[q + 1, 2], poly[q + 1, 1] / poly[q + 1, 2],
-                        nx_, ny_, nz_, dc, grid, start, pix, Dl, P, -1, -1, -1)
+                        nx_, ny_, nz_, dc, grid, start, pix, Dl, P, a, bb, c, False)
     for q in range(npx):
         D[off + order[q]] = Dl[q]
 
