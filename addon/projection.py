@@ -191,9 +191,11 @@ def _nearest(img: np.ndarray, u: np.ndarray, v: np.ndarray):
 # --------------------------------------------------------------------------- fusion
 
 def reference_gsd(views: list[View], xyz: np.ndarray) -> float:
-    """Median line-of-sight gsd (m/px) from each view to the texels' centroid region; a
-    normalisation constant for the weights only."""
-    centre = np.median(xyz, axis=0)
+    """Median line-of-sight gsd (m/px) from each view to the texels' centroid region (the
+    per-axis median of at most ~65 k evenly strided texels); a normalisation constant for
+    the weights only."""
+    xyz = np.asarray(xyz)
+    centre = np.median(xyz[::max(1, len(xyz) >> 16)], axis=0)
     gs = [np.linalg.norm(v.center - centre) / np.sqrt(v.camera.fx * v.camera.fy)
           for v in views]
     return float(np.median(gs)) if gs else 1.0
