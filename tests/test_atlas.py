@@ -322,9 +322,9 @@ def test_bad_meshes_and_options_raise_survey_errors():
 
 # ------------------------------------------------------------------------------ rasterize
 
-def test_rasterize_is_watertight_on_texel_centres():
-    """Vertices exactly on texel centres: centres on shared edges and vertices (a fan of 8
-    triangles around one) belong to exactly one face, none is lost inside."""
+def fan_on_texel_centres():
+    """(W, H, uv in texels, faces) of 4 x 4 quads with vertices on the centres of an 8 x 8
+    atlas, the middle 2 x 2 as a fan of 8 triangles, mixed orientations."""
     W = H = 8
     n = 4                                                  # 4 x 4 quads, vertices on centres
     g = np.arange(n + 1) + 1.5
@@ -346,6 +346,13 @@ def test_rasterize_is_watertight_on_texel_centres():
     faces += [(c, ring[q], ring[(q + 1) % 8]) for q in range(8)]
     faces = np.array(faces, np.int64)
     faces[::3] = faces[::3, ::-1]                          # mixed orientations
+    return W, H, uvt, faces
+
+
+def test_rasterize_is_watertight_on_texel_centres():
+    """Vertices exactly on texel centres: centres on shared edges and vertices (a fan of 8
+    triangles around one) belong to exactly one face, none is lost inside."""
+    W, H, uvt, faces = fan_on_texel_centres()
     V = np.concatenate([uvt, np.zeros((len(uvt), 1))], axis=1)
     at = A.Atlas(W, H, 1.0, V, faces, uvt / (W, H), np.arange(len(V)), np.zeros(len(faces),
                  np.int64), 2)

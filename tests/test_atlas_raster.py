@@ -12,6 +12,7 @@ from addon.atlas_raster import rasterize_fast
 from addon.synthetic import box_mesh
 
 from raster_reference import rasterize_reference
+from test_atlas import bumpy_grid, fan_on_texel_centres
 
 FIELDS = ("rows", "cols", "xyz", "normal", "face", "bary", "area", "overlaps", "extra")
 
@@ -45,18 +46,6 @@ def check_both(at):
 
 
 # ----------------------------------------------------------------------- xatlas atlases
-
-def bumpy_grid(n, jitter=0.2, bump=0.2, seed=1, cell=0.05):
-    rng = np.random.default_rng(seed)
-    x, y = np.meshgrid(np.arange(n + 1.0), np.arange(n + 1.0))
-    P = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
-    P[:, :2] += rng.uniform(-jitter, jitter, (len(P), 2))
-    P[:, 2] = 3 * np.sin(P[:, 0] / 50) * np.cos(P[:, 1] / 70) + rng.normal(0, bump, len(P))
-    k = n + 1
-    a = (np.arange(n)[:, None] * k + np.arange(n)[None, :]).ravel()
-    F = np.concatenate([np.stack([a, a + 1, a + k + 1], 1), np.stack([a, a + k + 1, a + k], 1)])
-    return P * cell, F
-
 
 def test_xatlas_box():
     V, F = box_mesh((12.0, 8.0, 6.0), 6)
@@ -100,26 +89,7 @@ def atlas_from_texels(W, H, uvt, faces, V=None):
 def test_watertight_on_texel_centres_top_left_rule():
     """Vertices on texel centres, mixed orientations, a fan of 8 around one centre (shared
     edges and vertices on centres), as tests/test_atlas.py builds it."""
-    W = H = 8
-    n = 4
-    g = np.arange(n + 1) + 1.5
-    gx, gy = np.meshgrid(g, g)
-    uvt = np.stack([gx.ravel(), gy.ravel()], axis=1)
-    k = n + 1
-    faces = []
-    for i in range(n):
-        for j in range(n):
-            a = i * k + j
-            if (i, j) in ((1, 1), (1, 2), (2, 1), (2, 2)):
-                continue
-            faces += [(a, a + 1, a + k + 1), (a, a + k + 1, a + k)] if (i + j) % 2 else \
-                [(a, a + 1, a + k), (a + 1, a + k + 1, a + k)]
-    c = 2 * k + 2
-    ring = [1 * k + 1, 1 * k + 2, 1 * k + 3, 2 * k + 3, 3 * k + 3, 3 * k + 2, 3 * k + 1,
-            2 * k + 1]
-    faces += [(c, ring[q], ring[(q + 1) % 8]) for q in range(8)]
-    faces = np.array(faces, np.int64)
-    faces[::3] = faces[::3, ::-1]
+    W, H, uvt, faces = fan_on_texel_centres()
     at = atlas_from_texels(W, H, uvt, faces)
     s1, s0 = check_both(at)
     assert len(s0) == 16 and s1.extra > 0
