@@ -148,6 +148,16 @@ def _bilinear(m, ch, off, W, H, u, v):
 
 
 @njit(inline="always", error_model="numpy", fastmath=_FAST)
+def _bilinear_at(m, ch, p, W, w00, w01, w10, w11):
+    """Channel ch of the maps bilinearly at pixel p (its top-left neighbour) with weights
+    given. p, W unsigned: numba adds negative-index wrap-around code to signed indices,
+    which cost ~15 % of the kernel."""
+    one = np.uint64(1)
+    return (np.float64(m[p, ch]) * w00 + np.float64(m[p + one, ch]) * w01
+            + np.float64(m[p + W, ch]) * w10 + np.float64(m[p + W + one, ch]) * w11)
+
+
+@njit(inline="always", error_model="numpy", fastmath=_FAST)
 def _nearest(m, ch, off, W, H, u, v):
     if not (u >= 0.0 and v >= 0.0):
         return math.nan
@@ -316,9 +326,7 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                     lc = _poly_consts(cam_poly, meta, cam_table.shape[1], cam)
                     W = view_wh[k, 0]
                     H = view_wh[k, 1]
-                    one = np.uint64(1)
                     Wu = np.uint64(W)
-                    Wu1 = np.uint64(W + 1)
                     off = pix_off[k]
                     ifk = inv_f[k]
                     gk = gf2[k]
@@ -365,12 +373,7 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                         w10 = (1 - fx) * fy
                         w11 = fx * fy
                         if inb:
-                            # unsigned indices: no negative-index wrap-around code
-                            pu = np.uint64(p)
-                            Dp = (np.float64(maps[pu, 1]) * w00
-                                  + np.float64(maps[pu + one, 1]) * w01
-                                  + np.float64(maps[pu + Wu, 1]) * w10
-                                  + np.float64(maps[pu + Wu1, 1]) * w11)
+                            Dp = _bilinear_at(maps, 1, np.uint64(p), Wu, w00, w01, w10, w11)
                         else:
                             Dp = math.nan
                         if not math.isfinite(Dp):
@@ -387,11 +390,8 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                             continue
                         if bilinear:
                             if inb:
-                                pu = np.uint64(p)
-                                T = (np.float64(maps[pu, 0]) * w00
-                                     + np.float64(maps[pu + one, 0]) * w01
-                                     + np.float64(maps[pu + Wu, 0]) * w10
-                                     + np.float64(maps[pu + Wu1, 0]) * w11)
+                                T = _bilinear_at(maps, 0, np.uint64(p), Wu, w00, w01, w10,
+                                                 w11)
                             else:
                                 T = math.nan
                         else:
