@@ -35,7 +35,7 @@ class PixelBins:
     normalised coordinates (a, b) = (x/z, y/z); cells of size (hx, hy) from (x0, y0), nx * ny
     of them, row-major; pix (P, 5) = (a, b, ray x, y, z) of the pixels sorted by cell, pixel
     order[q] at row q, cell c's pixels at rows start[c]:start[c+1] (zero rows for pixels
-    without a ray, after the last cell)."""
+    without a ray, after the last cell). ``grid`` = (x0, y0, hx, hy, nx, ny, 1/hx, 1/hy)."""
 
     def __init__(self, camera):
         from .projection import pixel_rays
@@ -60,7 +60,8 @@ class PixelBins:
         self.pix = np.ascontiguousarray(np.concatenate([ab, rays], axis=1)[order])
         self.order = order.astype(np.int64)
         self.start = start.astype(np.int64)
-        self.grid = np.array([lo[0], lo[1], h[0], h[1], nx, ny], np.float64)
+        self.grid = np.array([lo[0], lo[1], h[0], h[1], nx, ny, 1.0 / h[0], 1.0 / h[1]],
+                             np.float64)
 
 
 _BINS: dict = {}
@@ -109,12 +110,14 @@ def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl,
     if area == 0.0:
         return
     s = 1.0 if area > 0 else -1.0
-    x0, y0, hx, hy = grid[0], grid[1], grid[2], grid[3]
+    x0, y0, ihx, ihy = grid[0], grid[1], grid[6], grid[7]
     gnx, gny = int(grid[4]), int(grid[5])
-    i0 = int(math.floor((min(ax, bx, cx) - x0) / hx))
-    i1 = int(math.floor((max(ax, bx, cx) - x0) / hx))
-    j0 = int(math.floor((min(ay, by, cy) - y0) / hy))
-    j1 = int(math.floor((max(ay, by, cy) - y0) / hy))
+    # cells by multiplying with the inverse cell size, widened by 1e-7 cell: never fewer
+    # than the pixels' own binning (a division) gives; an extra cell only costs tests
+    i0 = int(math.floor((min(ax, bx, cx) - x0) * ihx - 1e-7))
+    i1 = int(math.floor((max(ax, bx, cx) - x0) * ihx + 1e-7))
+    j0 = int(math.floor((min(ay, by, cy) - y0) * ihy - 1e-7))
+    j1 = int(math.floor((max(ay, by, cy) - y0) * ihy + 1e-7))
     if i1 < 0 or j1 < 0 or i0 >= gnx or j0 >= gny:
         return
     i0 = max(i0, 0)
