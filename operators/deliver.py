@@ -187,12 +187,5 @@ class THERMAL3D_OT_export_viewer(_ThermalObjectOperator, bpy.types.Operator, Exp
 classes = (THERMAL3D_OT_export_orthophoto, THERMAL3D_OT_export_points,
            THERMAL3D_OT_export_viewer)
 
-
-def register():
-    for c in classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(classes):
-        bpy.utils.unregister_class(c)
+# Blender's own helper: registers in order, unregisters in reverse
+register, unregister = bpy.utils.register_classes_factory(classes)

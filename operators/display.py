@@ -198,12 +198,5 @@ class THERMAL3D_OT_range_load(bpy.types.Operator):
 classes = (THERMAL3D_OT_set_range, THERMAL3D_OT_export_legend, THERMAL3D_OT_mask_preview,
            THERMAL3D_OT_range_save, THERMAL3D_OT_range_load)
 
-
-def register():
-    for c in classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(classes):
-        bpy.utils.unregister_class(c)
+# Blender's own helper: registers in order, unregisters in reverse
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -218,12 +218,5 @@ class _Stats:
 
 classes = (THERMAL3D_OT_roi_add, THERMAL3D_OT_roi_remove, THERMAL3D_OT_roi_export)
 
-
-def register():
-    for c in classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(classes):
-        bpy.utils.unregister_class(c)
+# Blender's own helper: registers in order, unregisters in reverse
+register, unregister = bpy.utils.register_classes_factory(classes)

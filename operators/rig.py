@@ -128,12 +128,5 @@ class THERMAL3D_OT_derive_rig_cameras(bpy.types.Operator, ImportHelper):
 
 classes = (THERMAL3D_OT_derive_rig_cameras,)
 
-
-def register():
-    for c in classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(classes):
-        bpy.utils.unregister_class(c)
+# Blender's own helper: registers in order, unregisters in reverse
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -60,12 +60,5 @@ class THERMAL3D_PT_survey(bpy.types.Panel):
 
 classes = (THERMAL3D_PT_survey,)
 
-
-def register():
-    for c in classes:
-        bpy.utils.register_class(c)
-
-
-def unregister():
-    for c in reversed(classes):
-        bpy.utils.unregister_class(c)
+# Blender's own helper: registers in order, unregisters in reverse
+register, unregister = bpy.utils.register_classes_factory(classes)
