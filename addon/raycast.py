@@ -18,9 +18,6 @@ class RayCaster:
     """A static scene of one triangle mesh (vertices (N,3) float, faces (M,3) int)."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
-        from embreex import rtcore_scene as rtcs
-        from embreex.mesh_construction import TriangleMesh
-
         V = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
         F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
         if len(F) == 0:
@@ -28,9 +25,26 @@ class RayCaster:
         self.origin = 0.5 * (V.min(axis=0) + V.max(axis=0))
         self.n_faces = len(F)
         self.vertices, self.faces = V, F   # float64 / int64, for rasterised depth maps
+        self._scene = self._mesh = None
+        self._build()
+
+    def _build(self):
+        from embreex import rtcore_scene as rtcs
+        from embreex.mesh_construction import TriangleMesh
+
         self._scene = rtcs.EmbreeScene()
-        self._mesh = TriangleMesh(self._scene, (V - self.origin).astype(np.float32),
-                                  F.astype(np.int32))
+        self._mesh = TriangleMesh(self._scene, (self.vertices - self.origin).astype(np.float32),
+                                  self.faces.astype(np.int32))
+
+    def release(self) -> None:
+        """Frees Embree's scene (its BVH: ~100 bytes a triangle); the next query builds it
+        again. For jobs that cast no more rays for a while (rasterised depth maps)."""
+        self._scene = self._mesh = None
+
+    def _run(self, *args, **kw):
+        if self._scene is None:
+            self._build()
+        return self._scene.run(*args, **kw)
 
     def _chunks(self, origins, dirs):
         o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
@@ -50,7 +64,7 @@ class RayCaster:
         u = np.zeros(n, np.float32)
         v = np.zeros(n, np.float32)
         for s, o, d in self._chunks(origins, dirs):
-            r = self._scene.run(o, d, output=1)
+            r = self._run(o, d, output=1)
             hit = r["primID"] >= 0
             e = s + len(d)
             face[s:e] = np.where(hit, r["primID"], -1)
@@ -63,7 +77,7 @@ class RayCaster:
         out = np.zeros(len(np.asarray(dirs).reshape(-1, 3)), dtype=bool)
         tfar = np.asarray(tfar, dtype=np.float64).reshape(-1)
         for s, o, d in self._chunks(origins, dirs):
-            r = self._scene.run(o, d, dists=tfar[s:s + len(d)].astype(np.float32),
-                                query="OCCLUDED")
+            r = self._run(o, d, dists=tfar[s:s + len(d)].astype(np.float32),
+                          query="OCCLUDED")
             out[s:s + len(d)] = np.asarray(r) >= 0
         return out
