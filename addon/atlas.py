@@ -486,11 +486,25 @@ class TexelSurface:
     bary: np.ndarray       # (K, 3) float32 barycentrics of the centre in that face
     area: float            # total mesh area, m²
     overlaps: int = 0      # texels claimed by more than one face (overlapping UVs), dropped
-    extra: int = 0         # texels at the end for faces without a texel centre (see rasterize)
+    extra: int = 0         # texels for faces without a texel centre (rasterize: at the end)
     face_normals: np.ndarray | None = None   # (F, 3) float64 per face index (rasterize)
 
     def __len__(self) -> int:
         return len(self.rows)
+
+    def take(self, idx: np.ndarray) -> "TexelSurface":
+        """The same texels in another order (idx a permutation of range(K)), e.g.
+        addon.projection.visit_order's; per-texel arrays are reindexed, the rest shared."""
+        idx = np.asarray(idx)
+        if len(idx) != len(self) or (len(idx) and not np.array_equal(
+                np.bincount(idx, minlength=len(self)), np.ones(len(self), np.int64))):
+            raise ValueError("take() needs a permutation of the texels")
+
+        def re(a):      # np.take: ~4x faster than a[idx] on (K, 3) arrays
+            return None if a is None else np.take(a, idx, axis=0)
+        return TexelSurface(self.width, self.height, re(self.rows), re(self.cols),
+                            re(self.xyz), re(self.texel_normal), re(self.face), re(self.bary),
+                            self.area, self.overlaps, self.extra, self.face_normals)
 
     @property
     def normal(self) -> np.ndarray:

@@ -7,10 +7,11 @@ so threads never share a texel and memory is a few arrays per texel. Views are c
 face first (front-facing within the angle limit, inside the view's cone, both with slack
 for the face's extent).
 
-Per-view data come flattened: ``maps`` (P, 3) float32 holds, per pixel, each view's image
-(°C, NaN = unusable), depth map (metres along the pixel-centre ray, inf = miss) and
-depth-edge distance (px) side by side (one cache line serves all three), row-major, view
-k's pixels from ``pix_off[k]``. Lens models are tables (addon.lens_table), or closed forms
+Per-view data come flattened: ``maps`` (P, 2) float32 holds, per pixel, each view's image
+(°C, NaN = unusable) and depth map (metres along the pixel-centre ray, inf = miss) side by
+side (one cache line serves both), ``emap`` (P,) uint16 the squared depth-edge distance
+(px², exact: cv2's exact Euclidean transform gives square roots of integers; clipped at
+65535, i.e. 255.998 px), row-major, view k's pixels from ``pix_off[k]``. Lens models are tables (addon.lens_table), or closed forms
 for the radial-tangential pinhole models (``cam_poly``: reading a 4 MB table for every
 sample cost 40 % of the kernel's time). Pixel convention: COLMAP (pixel (j, i) has its
 centre at (j + 0.5, i + 0.5)).
@@ -29,8 +30,9 @@ import numpy as np
 from numba import njit, prange
 
 # counters per (block, view): candidates, used, then addon.projection.REASONS in order
-C_CAND, C_USED, C_ANGLE, C_OUTSIDE, C_BORDER, C_OCCLUDED, C_EDGE, C_MASKED = range(8)
-N_COUNTERS = 8
+C_CAND, C_USED, C_ANGLE, C_OUTSIDE, C_BORDER, C_OCCLUDED, C_EDGE, C_MASKED, C_SURPLUS = range(9)
+N_COUNTERS = 9
+EDGE_CLIP = 65535     # squared edge distances (px²) are clipped here (uint16)
 # floating-point liberties that keep NaN/inf semantics (the kernel tests for them)
 _FAST = {"contract", "arcp", "nsz", "afn"}
 
@@ -168,6 +170,96 @@ def _nearest(m, ch, off, W, H, u, v):
     return np.float64(m[np.uint64(off + i * W + j), ch])
 
 
+@njit(inline="always", error_model="numpy", fastmath=_FAST)
+def _nearest_edge(emap, off, W, H, u, v):
+    """Depth-edge distance (px) of the pixel containing (u, v) from the squared map: the
+    float32 square root, i.e. exactly cv2's float32 distance; NaN outside."""
+    if not (u >= 0.0 and v >= 0.0):
+        return math.nan
+    j = int(u)
+    i = int(v)
+    if j >= W or i >= H:
+        return math.nan
+    return np.float64(np.float32(math.sqrt(np.float64(emap[np.uint64(off + i * W + j)]))))
+
+
+@njit(inline="always", error_model="numpy")
+def _rank_more(cand, key, nr, nc, take):
+    """Moves the ``take`` best of cand[nr:nc] (largest key; equal keys: smaller view index
+    first) into cand[nr:nr + take] in that order (selection, small lists); returns the new
+    ranked length."""
+    end = min(nc, nr + take)
+    for t in range(nr, end):
+        b = t
+        for c in range(t + 1, nc):
+            if key[c] > key[b] or (key[c] == key[b] and cand[c] < cand[b]):
+                b = c
+        if b != t:
+            cand[t], cand[b] = cand[b], cand[t]
+            key[t], key[b] = key[b], key[t]
+    return end
+
+
+@njit(error_model="numpy")
+def group_texels(face, n_faces):
+    """Texels grouped by face, a counting sort (stable: a face's texels keep their order):
+    (order, start, count) with texels order[start[g]:start[g] + count[g]] on the g-th face
+    that has texels, faces in index order. ``face`` (K,) face index of each texel."""
+    per = np.zeros(n_faces + 1, np.int64)
+    for i in range(face.shape[0]):
+        per[face[i] + 1] += 1
+    n_groups = 0
+    for f in range(n_faces):
+        if per[f + 1] > 0:
+            n_groups += 1
+        per[f + 1] += per[f]
+    start = np.empty(n_groups, np.int64)
+    count = np.empty(n_groups, np.int64)
+    g = 0
+    for f in range(n_faces):
+        c = per[f + 1] - per[f]
+        if c > 0:
+            start[g] = per[f]
+            count[g] = c
+            g += 1
+    order = np.empty(face.shape[0], np.int64)
+    for i in range(face.shape[0]):
+        f = face[i]
+        order[per[f]] = i
+        per[f] += 1
+    return order, start, count
+
+
+@njit(error_model="numpy")
+def visit_order(order, start, count):
+    """Texel indices face group by face group (groups in the order given): the texels of
+    group g at positions cstart[g]:cstart[g] + count[g]; returns (texel index per
+    position, cstart)."""
+    cstart = np.empty(start.shape[0], np.int64)
+    out = np.empty(order.shape[0], np.int64)
+    q = 0
+    for g in range(start.shape[0]):
+        cstart[g] = q
+        for t in range(start[g], start[g] + count[g]):
+            out[q] = order[t]
+            q += 1
+    return out[:q], cstart
+
+
+@njit(error_model="numpy")
+def interleave_bits(q, bits):
+    """Z-curve codes of (N, 3) non-negative int64 cell coordinates: bit b of axis a goes to
+    bit 3 b + a."""
+    code = np.zeros(q.shape[0], np.int64)
+    for i in range(q.shape[0]):
+        c = 0
+        for b in range(bits):
+            for a in range(3):
+                c |= ((q[i, a] >> b) & 1) << (3 * b + a)
+        code[i] = c
+    return code
+
+
 @njit(parallel=True, error_model="numpy")
 def face_spheres(xyz, order, start, count):
     """Per face group (texels order[start[f]:start[f]+count[f]]): centre = mean of its
@@ -213,23 +305,66 @@ def kernel_meta(cam_meta, n):
     return meta
 
 
+@njit(error_model="numpy", fastmath=_FAST)
+def _cull(cx, cy, cz, r, n0, n1, n2, max_angle_cos, vt, okv, keyv):
+    """Which views may see some of a face (centre c, radius r, normal n): okv[k] = 1 when
+    view k is front-facing within the angle limit and the face within its cone and (for
+    pinholes) near its normalised-coordinate box, with slack for the face's extent;
+    keyv[k] = the face centre's weight cos θ · (g_ref / g)² for ranking. No branches: the
+    loop over the views (rows of vt, see fuse_faces) vectorises, 4.4 instead of 20 ns a
+    view here (not when inlined into the kernel: hence a function of its own)."""
+    for k in range(vt.shape[1]):
+        dx = vt[0, k] - cx
+        dy = vt[1, k] - cy
+        dz = vt[2, k] - cz
+        d2 = dx * dx + dy * dy + dz * dz
+        dist = math.sqrt(d2)
+        slack = min(r / dist, 1.0)
+        cosf = (dx * n0 + dy * n1 + dz * n2) / dist
+        # off-axis angle th of the face centre within the view's widest pixel's angle a
+        # plus asin(slack): cos th >= cos a sqrt(1 - slack²) - sin a slack
+        zc = -(vt[9, k] * dx + vt[10, k] * dy + vt[11, k] * dz)
+        ok = ((dist > 1e-12) & (cosf > max_angle_cos - slack - 1e-6)
+              & (not (zc < dist * (vt[12, k] * math.sqrt(1.0 - slack * slack)
+                                   - vt[13, k] * slack) - 1e-6 * dist)))
+        # pinholes: the face's normalised coordinates lie within sl of the centre's,
+        # |x/z - xc/zc| <= r (1 + |xc/zc|) / (zc - r), when zc > 2 r
+        xc = -(vt[3, k] * dx + vt[4, k] * dy + vt[5, k] * dz)
+        yc = -(vt[6, k] * dx + vt[7, k] * dy + vt[8, k] * dz)
+        a = xc / zc
+        b = yc / zc
+        sl = r * (1.0 + max(abs(a), abs(b))) / (zc - r) + 1e-9
+        out = ((a + sl < vt[15, k]) | (a - sl > vt[17, k]) | (b + sl < vt[16, k])
+               | (b - sl > vt[18, k]))
+        ok = ok & (not (out & (vt[14, k] > 0.0) & (zc > 2.0 * r)))
+        okv[k] = 1 if ok else 0
+        keyv[k] = cosf * vt[19, k] / (dist * dist)
+
+
 CHUNK = 64   # texels of a face processed together, view by view (their samples of one
 #              view read the same few cache lines of that view's maps)
 
 
 @njit(parallel=True, error_model="numpy", fastmath=_FAST)
-def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
-               view_R, view_t, view_C, view_f, view_wh, view_cam, pix_off, maps,
+def fuse_faces(face_start, face_count, face_c, face_r, face_n, xyz,
+               view_R, view_t, view_C, view_f, view_wh, view_cam, pix_off, maps, emap,
                cam_kind, cam_meta, cam_table, cam_poly,
                max_angle_cos, border_margin, border_ramp, edge_margin, edge_ramp,
-               depth_tol_rel, bilinear, g_ref, view_base,
+               depth_tol_rel, bilinear, g_ref, view_base, max_views,
                acc, best, best_view, want_median, med, counters):
-    """Fuse the texels of faces ``face_start[f] .. + face_count[f]`` (indices into
-    ``order``, which lists texel indices grouped by face) over all views given; every
-    texel of face f has its unit normal ``face_n[f]`` (geometric, per face).
+    """Fuse the texels ``face_start[f] .. + face_count[f]`` of faces f (texel arrays xyz,
+    acc, best, best_view, med in visiting order: a face's texels are contiguous and
+    consecutive faces' texels follow each other, so texels are read and written as
+    streams) over all views given; every texel of face f has its unit normal ``face_n[f]``
+    (geometric, per face).
 
-    ``maps`` (P, 3) float32: per pixel the image (°C), depth (m) and depth-edge distance
-    (px), view k's pixels (row-major) from ``pix_off[k]``.
+    ``maps`` (P, 2) float32: per pixel the image (°C) and depth (m); ``emap`` (P,) uint16
+    the squared depth-edge distance (px²); view k's pixels (row-major) from ``pix_off[k]``.
+
+    ``max_views`` > 0: each texel takes the samples of at most that many views of this
+    call, the first that pass every test in the face's ranking (face-centre weight
+    cos θ · (g_ref / g)², largest first; equal weights: smaller view index first). The
+    views a texel no longer needs count as C_SURPLUS. 0: every view, in view order.
     ``counters`` (n_blocks, n_views, N_COUNTERS) int64 (C_CAND is left for the caller: the
     sum of the others, as every candidate sample is used or rejected once); faces are split
     into n_blocks contiguous blocks, one per parallel task. ``view_base`` is added to view
@@ -237,7 +372,7 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
 
     A face's texels go in chunks of CHUNK; within a chunk the views are the outer loop, so
     one view's maps stay in the L1 cache for the chunk, while each texel still sums its
-    samples in view order (the same floating-point sums as texel by texel)."""
+    samples in view order, or in rank order with ``max_views``."""
     n_faces = face_start.shape[0]
     n_views = view_R.shape[0]
     cone = np.empty((n_views, 2))
@@ -250,12 +385,32 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
         inv_f[k] = 1.0 / view_f[k]
         gf2[k] = (g_ref * view_f[k]) ** 2      # (g_ref / g)² = gf2 / dist²
     meta = kernel_meta(cam_meta, cam_table.shape[1])
+    # the culling's per-view numbers as rows (contiguous over views: that loop vectorises):
+    # centre x y z, rotation rows 0-2, cone cos/sin, pinhole flag, box x0 y0 x1 y1, gf2
+    vt = np.empty((20, n_views))
+    for k in range(n_views):
+        for e in range(3):
+            vt[e, k] = view_C[k, e]
+            for d in range(3):
+                vt[3 + 3 * e + d, k] = view_R[k, e, d]
+        cam = view_cam[k]
+        vt[12, k] = cone[k, 0]
+        vt[13, k] = cone[k, 1]
+        vt[14, k] = 1.0 if cam_kind[cam] == 0 else 0.0
+        vt[15, k] = meta[cam, 0]
+        vt[16, k] = meta[cam, 1]
+        vt[17, k] = meta[cam, 7]
+        vt[18, k] = meta[cam, 8]
+        vt[19, k] = gf2[k]
     inv_br = 1.0 / border_ramp
     inv_er = 1.0 / edge_ramp
     n_blocks = counters.shape[0]
     per = (n_faces + n_blocks - 1) // n_blocks
     for blk in prange(n_blocks):
         cand = np.empty(n_views, np.int64)
+        key = np.empty(n_views)            # ranking weight of cand[c] for this face
+        okv = np.empty(n_views, np.int64)
+        keyv = np.empty(n_views)
         samples = np.empty((CHUNK, n_views if want_median else 1), np.float64)
         X = np.empty((CHUNK, 3))
         la = np.empty((CHUNK, 4))          # sum w, sum w T, sum w T², n
@@ -265,47 +420,21 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
         cnt = counters[blk]
         for f in range(blk * per, min((blk + 1) * per, n_faces)):
             # --- views that may see some of this face
+            _cull(face_c[f, 0], face_c[f, 1], face_c[f, 2], face_r[f], face_n[f, 0],
+                  face_n[f, 1], face_n[f, 2], max_angle_cos, vt, okv, keyv)
             nc = 0
-            cx, cy, cz = face_c[f, 0], face_c[f, 1], face_c[f, 2]
-            for k in range(n_views):
-                dx = view_C[k, 0] - cx
-                dy = view_C[k, 1] - cy
-                dz = view_C[k, 2] - cz
-                dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-                if dist <= 1e-12:
-                    continue
-                slack = min(face_r[f] / dist, 1.0)
-                cosf = (dx * face_n[f, 0] + dy * face_n[f, 1] + dz * face_n[f, 2]) / dist
-                if not cosf > max_angle_cos - slack - 1e-6:
-                    continue
-                # off-axis angle th of the face centre within the view's widest pixel's
-                # angle a plus asin(slack): cos th >= cos a sqrt(1 - slack²) - sin a slack
-                zc = -(view_R[k, 2, 0] * dx + view_R[k, 2, 1] * dy + view_R[k, 2, 2] * dz)
-                if zc < dist * (cone[k, 0] * math.sqrt(1.0 - slack * slack)
-                                - cone[k, 1] * slack) - 1e-6 * dist:
-                    continue
-                cam = view_cam[k]
-                r = face_r[f]
-                if cam_kind[cam] == 0 and zc > 2.0 * r:
-                    # normalised coordinates of the face's points lie within sl of the
-                    # centre's: |x/z - xc/zc| <= r (1 + |xc/zc|) / (zc - r)
-                    xc = -(view_R[k, 0, 0] * dx + view_R[k, 0, 1] * dy + view_R[k, 0, 2] * dz)
-                    yc = -(view_R[k, 1, 0] * dx + view_R[k, 1, 1] * dy + view_R[k, 1, 2] * dz)
-                    a = xc / zc
-                    b = yc / zc
-                    sl = r * (1.0 + max(abs(a), abs(b))) / (zc - r) + 1e-9
-                    if (a + sl < meta[cam, 0] or a - sl > meta[cam, 7]
-                            or b + sl < meta[cam, 1] or b - sl > meta[cam, 8]):
-                        continue
+            for k in range(n_views):      # compaction without branches
                 cand[nc] = k
-                nc += 1
+                key[nc] = keyv[k]
+                nc += okv[k]
+            nr = 0                          # cand[:nr] ranked (with max_views)
             t0 = face_start[f]
             t1 = t0 + face_count[f]
             N0, N1, N2 = face_n[f, 0], face_n[f, 1], face_n[f, 2]
             for q0 in range(t0, t1, CHUNK):
                 m = min(CHUNK, t1 - q0)
                 for j in range(m):
-                    i = order[q0 + j]
+                    i = q0 + j
                     for e in range(3):
                         X[j, e] = xyz[i, e]
                     for e in range(4):
@@ -313,121 +442,28 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                     lb[j, 0] = best[i, 0]
                     lk[j] = -1
                     lns[j] = 0
-                # --- the chunk's texels against each view
-                for c in range(nc):
-                    k = cand[c]
-                    Cx, Cy, Cz = view_C[k, 0], view_C[k, 1], view_C[k, 2]
-                    R00, R01, R02 = view_R[k, 0, 0], view_R[k, 0, 1], view_R[k, 0, 2]
-                    R10, R11, R12 = view_R[k, 1, 0], view_R[k, 1, 1], view_R[k, 1, 2]
-                    R20, R21, R22 = view_R[k, 2, 0], view_R[k, 2, 1], view_R[k, 2, 2]
-                    cam = view_cam[k]
-                    kind = cam_kind[cam]
-                    closed = cam_poly[cam, 0] > 0.0
-                    lc = _poly_consts(cam_poly, meta, cam_table.shape[1], cam)
-                    W = view_wh[k, 0]
-                    H = view_wh[k, 1]
-                    Wu = np.uint64(W)
-                    off = pix_off[k]
-                    ifk = inv_f[k]
-                    gk = gf2[k]
-                    n_ang = n_out = n_bor = n_occ = n_edg = n_msk = n_use = 0
-                    for j in range(m):
-                        dx = Cx - X[j, 0]
-                        dy = Cy - X[j, 1]
-                        dz = Cz - X[j, 2]
-                        d2 = dx * dx + dy * dy + dz * dz
-                        dist = math.sqrt(d2)
-                        dn = dx * N0 + dy * N1 + dz * N2
-                        if not (dn > max_angle_cos * dist and dist > 1e-12):
-                            n_ang += 1
-                            continue
-                        inv_d = 1.0 / dist
-                        cs = dn * inv_d
-                        # camera frame: R (X - C) = R X + t
-                        pcx = -(R00 * dx + R01 * dy + R02 * dz)
-                        pcy = -(R10 * dx + R11 * dy + R12 * dz)
-                        pcz = -(R20 * dx + R21 * dy + R22 * dz)
-                        if closed:
-                            u, v = _lens_closed(lc, pcx, pcy, pcz)
-                        else:
-                            u, v = _lens(kind, meta, cam_table, cam, pcx, pcy, pcz)
-                        if not (u >= 0.0 and v >= 0.0 and u < W and v < H):
-                            n_out += 1
-                            continue
-                        b = min(min(u, W - u), min(v, H - v))
-                        if not b >= border_margin:
-                            n_bor += 1
-                            continue
-                        g = dist * ifk
-                        # bilinear weights once for depth and image (= _bilinear's)
-                        x = u - 0.5
-                        y = v - 0.5
-                        x0 = int(x)
-                        y0 = int(y)
-                        inb = x >= 0.0 and y >= 0.0 and x0 + 1 < W and y0 + 1 < H
-                        p = off + y0 * W + x0
-                        fx = x - x0
-                        fy = y - y0
-                        w00 = (1 - fx) * (1 - fy)
-                        w01 = fx * (1 - fy)
-                        w10 = (1 - fx) * fy
-                        w11 = fx * fy
-                        if inb:
-                            Dp = _bilinear_at(maps, 1, np.uint64(p), Wu, w00, w01, w10, w11)
-                        else:
-                            Dp = math.nan
-                        if not math.isfinite(Dp):
-                            Dp = _nearest(maps, 1, off, W, H, u, v)
-                        # dist <= Dp + depth_tol_rel dist + 2 g / max(cs, 0.05), no division
-                        # (a miss, Dp = inf, or NaN: not visible)
-                        if not (math.isfinite(Dp) and
-                                (dist - Dp - depth_tol_rel * dist) * max(cs, 0.05) <= 2.0 * g):
-                            n_occ += 1
-                            continue
-                        e = _nearest(maps, 2, off, W, H, u, v)
-                        if not e >= edge_margin:
-                            n_edg += 1
-                            continue
-                        if bilinear:
-                            if inb:
-                                T = _bilinear_at(maps, 0, np.uint64(p), Wu, w00, w01, w10,
-                                                 w11)
-                            else:
-                                T = math.nan
-                        else:
-                            T = _nearest(maps, 0, off, W, H, u, v)
-                        if not math.isfinite(T):
-                            n_msk += 1
-                            continue
-                        n_use += 1
-                        rb = min((b - border_margin) * inv_br, 1.0)
-                        re = min((e - edge_margin) * inv_er, 1.0)
-                        w = cs * gk * inv_d * inv_d * max(rb, 1e-3) * max(re, 1e-3)
-                        la[j, 0] += w
-                        la[j, 1] += w * T
-                        la[j, 2] += w * T * T
-                        la[j, 3] += 1.0
-                        if want_median:
-                            samples[j, lns[j]] = T
-                            lns[j] += 1
-                        if w > lb[j, 0]:
-                            lb[j, 0] = w
-                            lk[j] = k
-                            lb[j, 1] = T
-                            lb[j, 2] = cs
-                            lb[j, 3] = dist
-                    # every sample lands in one counter: candidates = their sum (later)
-                    cnt[k, C_USED] += n_use
-                    if n_use != m:
-                        cnt[k, C_ANGLE] += n_ang
-                        cnt[k, C_OUTSIDE] += n_out
-                        cnt[k, C_BORDER] += n_bor
-                        cnt[k, C_OCCLUDED] += n_occ
-                        cnt[k, C_EDGE] += n_edg
-                        cnt[k, C_MASKED] += n_msk
+                # --- the chunk's texels against each view (with max_views: in rank
+                # order, a batch at a time, until every texel has its views)
+                need = m
+                pos = 0
+                while pos < nc and need > 0:
+                    end = nc
+                    if max_views > 0:
+                        if pos == nr:
+                            nr = _rank_more(cand, key, nr, nc, max_views)
+                        end = nr
+                    need = _chunk_views(cand, pos, end, X, m, la, lb, lk, lns, samples,
+                                        need, max_views, want_median, N0, N1, N2,
+                                        view_R, view_C, view_wh, view_cam, pix_off, maps,
+                                        emap, cam_kind, meta, cam_table, cam_poly, inv_f,
+                                        gf2, max_angle_cos, border_margin, inv_br,
+                                        edge_margin, inv_er, depth_tol_rel, bilinear, cnt)
+                    pos = end
+                for c in range(pos, nc):     # views no texel of the chunk needed
+                    cnt[cand[c], C_SURPLUS] += m
                 # --- back to the texels
                 for j in range(m):
-                    i = order[q0 + j]
+                    i = q0 + j
                     for e in range(4):
                         acc[i, e] = la[j, e]
                     best[i, 0] = lb[j, 0]
@@ -446,17 +482,148 @@ def fuse_faces(face_start, face_count, order, face_c, face_r, face_n, xyz,
                         med[i] = 0.5 * (s[(ns - 1) // 2] + s[ns // 2])
 
 
+@njit(error_model="numpy", fastmath=_FAST)
+def _chunk_views(cand, c0, c1, X, m, la, lb, lk, lns, samples, need, max_views, want_median,
+                 N0, N1, N2, view_R, view_C, view_wh, view_cam, pix_off, maps, emap,
+                 cam_kind, meta, cam_table, cam_poly, inv_f, gf2, max_angle_cos,
+                 border_margin, inv_br, edge_margin, inv_er, depth_tol_rel, bilinear, cnt):
+    """The m texels of a chunk (positions X, face normal N) against views cand[c0:c1] (see
+    fuse_faces), into the chunk's accumulators; returns how many texels still need views
+    (``need`` less those that reached max_views)."""
+    for c in range(c0, c1):
+        k = cand[c]
+        Cx, Cy, Cz = view_C[k, 0], view_C[k, 1], view_C[k, 2]
+        R00, R01, R02 = view_R[k, 0, 0], view_R[k, 0, 1], view_R[k, 0, 2]
+        R10, R11, R12 = view_R[k, 1, 0], view_R[k, 1, 1], view_R[k, 1, 2]
+        R20, R21, R22 = view_R[k, 2, 0], view_R[k, 2, 1], view_R[k, 2, 2]
+        cam = view_cam[k]
+        kind = cam_kind[cam]
+        closed = cam_poly[cam, 0] > 0.0
+        lc = _poly_consts(cam_poly, meta, cam_table.shape[1], cam)
+        W = view_wh[k, 0]
+        H = view_wh[k, 1]
+        Wu = np.uint64(W)
+        off = pix_off[k]
+        ifk = inv_f[k]
+        gk = gf2[k]
+        n_ang = n_out = n_bor = n_occ = n_edg = n_msk = n_use = n_sur = 0
+        for j in range(m):
+            if max_views > 0 and lns[j] >= max_views:
+                n_sur += 1
+                continue
+            dx = Cx - X[j, 0]
+            dy = Cy - X[j, 1]
+            dz = Cz - X[j, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            dist = math.sqrt(d2)
+            dn = dx * N0 + dy * N1 + dz * N2
+            if not (dn > max_angle_cos * dist and dist > 1e-12):
+                n_ang += 1
+                continue
+            inv_d = 1.0 / dist
+            cs = dn * inv_d
+            # camera frame: R (X - C) = R X + t
+            pcx = -(R00 * dx + R01 * dy + R02 * dz)
+            pcy = -(R10 * dx + R11 * dy + R12 * dz)
+            pcz = -(R20 * dx + R21 * dy + R22 * dz)
+            if closed:
+                u, v = _lens_closed(lc, pcx, pcy, pcz)
+            else:
+                u, v = _lens(kind, meta, cam_table, cam, pcx, pcy, pcz)
+            if not (u >= 0.0 and v >= 0.0 and u < W and v < H):
+                n_out += 1
+                continue
+            b = min(min(u, W - u), min(v, H - v))
+            if not b >= border_margin:
+                n_bor += 1
+                continue
+            g = dist * ifk
+            # bilinear weights once for depth and image (= _bilinear's)
+            x = u - 0.5
+            y = v - 0.5
+            x0 = int(x)
+            y0 = int(y)
+            inb = x >= 0.0 and y >= 0.0 and x0 + 1 < W and y0 + 1 < H
+            p = off + y0 * W + x0
+            fx = x - x0
+            fy = y - y0
+            w00 = (1 - fx) * (1 - fy)
+            w01 = fx * (1 - fy)
+            w10 = (1 - fx) * fy
+            w11 = fx * fy
+            if inb:
+                Dp = _bilinear_at(maps, 1, np.uint64(p), Wu, w00, w01, w10, w11)
+            else:
+                Dp = math.nan
+            if not math.isfinite(Dp):
+                Dp = _nearest(maps, 1, off, W, H, u, v)
+            # dist <= Dp + depth_tol_rel dist + 2 g / max(cs, 0.05), no division
+            # (a miss, Dp = inf, or NaN: not visible)
+            if not (math.isfinite(Dp) and
+                    (dist - Dp - depth_tol_rel * dist) * max(cs, 0.05) <= 2.0 * g):
+                n_occ += 1
+                continue
+            e = _nearest_edge(emap, off, W, H, u, v)
+            if not e >= edge_margin:
+                n_edg += 1
+                continue
+            if bilinear:
+                if inb:
+                    T = _bilinear_at(maps, 0, np.uint64(p), Wu, w00, w01, w10,
+                                     w11)
+                else:
+                    T = math.nan
+            else:
+                T = _nearest(maps, 0, off, W, H, u, v)
+            if not math.isfinite(T):
+                n_msk += 1
+                continue
+            n_use += 1
+            rb = min((b - border_margin) * inv_br, 1.0)
+            re = min((e - edge_margin) * inv_er, 1.0)
+            w = cs * gk * inv_d * inv_d * max(rb, 1e-3) * max(re, 1e-3)
+            la[j, 0] += w
+            la[j, 1] += w * T
+            la[j, 2] += w * T * T
+            la[j, 3] += 1.0
+            if want_median:
+                samples[j, lns[j]] = T
+            lns[j] += 1
+            if lns[j] == max_views:
+                need -= 1
+            if w > lb[j, 0]:
+                lb[j, 0] = w
+                lk[j] = k
+                lb[j, 1] = T
+                lb[j, 2] = cs
+                lb[j, 3] = dist
+        # every sample lands in one counter: candidates = their sum (later)
+        cnt[k, C_USED] += n_use
+        cnt[k, C_SURPLUS] += n_sur
+        if n_use != m:
+            cnt[k, C_ANGLE] += n_ang
+            cnt[k, C_OUTSIDE] += n_out
+            cnt[k, C_BORDER] += n_bor
+            cnt[k, C_OCCLUDED] += n_occ
+            cnt[k, C_EDGE] += n_edg
+            cnt[k, C_MASKED] += n_msk
+    return need
+
+
 @njit(error_model="numpy")
-def pack_maps(maps, start, image, depth, edge):
-    """maps[start + p] = (image, depth, edge)[p] for the pixels p of one view (row-major,
-    any float dtype in; float32 out)."""
+def pack_maps(maps, emap, start, image, depth, edge):
+    """maps[start + p] = (image, depth)[p] (float32) and emap[start + p] = edge[p]² rounded
+    (uint16, at most EDGE_CLIP) for the pixels p of one view (row-major, any float dtype
+    in). ``edge``: cv2's exact Euclidean distances (px), whose squares are integers."""
     img = image.reshape(-1)
     dep = depth.reshape(-1)
     edg = edge.reshape(-1)
     for p in range(img.shape[0]):
         maps[start + p, 0] = img[p]
         maps[start + p, 1] = dep[p]
-        maps[start + p, 2] = edg[p]
+        e = np.float64(edg[p])
+        q = e * e
+        emap[start + p] = EDGE_CLIP if not q < EDGE_CLIP else np.uint16(round(q))
 
 
 def _cache_per_module(dispatcher):
@@ -486,4 +653,7 @@ def _cache_per_module(dispatcher):
 
 _cache_per_module(fuse_faces)
 _cache_per_module(face_spheres)
+_cache_per_module(group_texels)
+_cache_per_module(interleave_bits)
+_cache_per_module(visit_order)
 _cache_per_module(pack_maps)

@@ -18,7 +18,15 @@ every view (camera centre C, lens model, image of °C with NaN where unusable):
    never used and bilinear sampling never reaches across a discontinuity.
 6. **Sampling** bilinear (default: all four pixels must be usable) or nearest.
 
-Fusion (per texel, over the views that passed; the formula is also written into the EXR):
+Views used (per texel): with ``max_views`` = M > 0 (default 16), the first M views that pass
+every test above, in the order of the texel's face's ranking: the face-centre weight
+cos θ_f · (g_ref / g_f)² (the weight below without its ramps, at the centre of the texel's
+face), largest first, equal ones by view index. Views ranked below are not sampled (their
+count is reported as "beyond max views"). M = 0: every view that passes. Views are fused in
+groups whose maps fit in memory (MAP_BUDGET: 1 GB, ~330 views of 640 x 512); each group
+selects its own M, so a survey of several groups can use up to M per group (reported).
+
+Fusion (per texel, over the views used; the formula is also written into the EXR):
 
     weighted (default):  T = Σ w_k T_k / Σ w_k,  with
         w_k = cos θ_k · (g_ref / g_k)² · r(b_k / B) · r(e_k / E)
@@ -48,9 +56,12 @@ from .network import View
 FORMULA = ("weighted: T = sum(w_k T_k) / sum(w_k), w_k = cos(theta_k) * (g_ref / g_k)^2 * "
            "min(b_k / B, 1) * min(e_k / E, 1), g_k = d_k / sqrt(fx fy) (m/px), b_k / e_k = "
            "pixel distance beyond the margins to the image border / nearest depth edge; "
-           "best: T of the view with the largest w; median: median of T_k")
+           "best: T of the view with the largest w; median: median of T_k; k over the "
+           "views that pass every test, at most max_views of them (0 = all): the first in "
+           "the ranking of the texel's face by cos(theta) * (g_ref / g)^2 at its centre")
 
-REASONS = ("angle", "outside image", "image border", "occluded", "depth edge", "masked pixel")
+REASONS = ("angle", "outside image", "image border", "occluded", "depth edge", "masked pixel",
+           "beyond max views")
 
 
 @dataclass
@@ -66,6 +77,7 @@ class ProjectionParams:
     depth_tol_rel: float = 0.01
     sampling: str = "bilinear"      # or "nearest"
     blend: str = "weighted"         # or "best", "median"
+    max_views: int = 16             # per texel, the best-ranked usable views; 0 = all
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -92,6 +104,7 @@ class Fusion:
     stats: list[ViewStats]
     g_ref: float
     timings: dict = field(default_factory=dict)   # seconds: depth maps, sampling and fusion
+    view_groups: int = 1   # groups of views fused one after the other (memory)
 
 
 # --------------------------------------------------------------------------- per view maps
@@ -191,11 +204,13 @@ def _nearest(img: np.ndarray, u: np.ndarray, v: np.ndarray):
 # --------------------------------------------------------------------------- fusion
 
 def reference_gsd(views: list[View], xyz: np.ndarray) -> float:
-    """Median line-of-sight gsd (m/px) from each view to the texels' centroid region (the
-    per-axis median of at most ~65 k evenly strided texels); a normalisation constant for
-    the weights only."""
+    """Median line-of-sight gsd (m/px) from each view to the centre of the texels'
+    bounding box; a normalisation constant for the weights only. It does not depend on
+    the texels' order (a sample of them did, and so the fused sums' last bits)."""
     xyz = np.asarray(xyz)
-    centre = np.median(xyz[::max(1, len(xyz) >> 16)], axis=0)
+    if len(xyz) == 0:
+        return 1.0
+    centre = 0.5 * (xyz.min(axis=0) + xyz.max(axis=0))
     gs = [np.linalg.norm(v.center - centre) / np.sqrt(v.camera.fx * v.camera.fy)
           for v in views]
     return float(np.median(gs)) if gs else 1.0
@@ -219,26 +234,33 @@ def fuse(surface, views: list[View], images: list[np.ndarray], caster,
 
 
 def _face_groups(surface):
-    """Texels grouped by face: (order, start, count, centre (F', 3), radius (F',), normal
-    (F', 3)) over the faces that have texels; radius = largest texel distance from the
-    centre (+1 mm), for culling whole faces per view."""
-    from .fusion_kernel import face_spheres
+    """Texels grouped by face, in the order the kernel visits them: (texel index per
+    visiting position (K,), start, count, centre (F', 3), radius (F',), normal (F', 3)) over
+    the faces that have texels, whose texels are at positions start[g]:start[g] + count[g];
+    radius = largest texel distance from the centre (+1 mm), for culling whole faces per
+    view. Faces go in Morton (Z-curve) order of their centres: neighbouring faces read
+    neighbouring pixels of each view's maps, so those stay in the CPU caches."""
+    from .fusion_kernel import face_spheres, group_texels, visit_order
 
     xyz, face = surface.xyz, surface.face
-    order = np.argsort(face, kind="stable")       # texels come sorted by face: ~linear
-    sf = face[order]
-    if len(sf):
-        start = np.flatnonzero(np.r_[True, sf[1:] != sf[:-1]])
-        count = np.diff(np.r_[start, len(sf)])
-    else:
-        start = count = np.zeros(0, np.int64)
+    n_faces = int(face.max()) + 1 if len(face) else 0
+    order, start, count = group_texels(np.ascontiguousarray(face, dtype=np.int64), n_faces)
     fc, fr = face_spheres(np.ascontiguousarray(xyz, dtype=np.float64), order, start, count)
     fn = np.ascontiguousarray(surface.normals_of(order[start]), dtype=np.float64)
-    # visit faces in Morton (Z-curve) order of their centres: neighbouring faces read
-    # neighbouring pixels of each view's maps, so those stay in the CPU caches
-    z = _morton(fc)
-    perm = np.argsort(z, kind="stable")
-    return order, start[perm], count[perm], fc[perm], fr[perm], fn[perm]
+    perm = np.argsort(_morton(fc), kind="stable")
+    texels, vstart = visit_order(order, start[perm], count[perm])
+    return texels, vstart, count[perm], fc[perm], fr[perm], fn[perm]
+
+
+def in_visit_order(surface):
+    """The surface's texels in the order fusion visits them (see _face_groups), so that
+    fuse_steps copies none of them and reads its work arrays as streams. The face groups
+    go with it (``_face_groups`` attribute, in its own texel order), not to be computed
+    twice."""
+    groups = _face_groups(surface)
+    out = surface.take(groups[0])
+    out._face_groups = (None,) + groups[1:]       # None: in visiting order
+    return out
 
 
 def _morton(points: np.ndarray, bits: int = 10) -> np.ndarray:
@@ -247,12 +269,10 @@ def _morton(points: np.ndarray, bits: int = 10) -> np.ndarray:
         return np.zeros(0, np.int64)
     lo = points.min(axis=0)
     span = np.maximum(points.max(axis=0) - lo, 1e-12)
+    from .fusion_kernel import interleave_bits
+
     q = np.minimum(((points - lo) / span * (1 << bits)).astype(np.int64), (1 << bits) - 1)
-    code = np.zeros(len(points), np.int64)
-    for b in range(bits):
-        for a in range(3):
-            code |= ((q[:, a] >> b) & 1) << (3 * b + a)
-    return code
+    return interleave_bits(q, bits)
 
 
 def _view_arrays(views):
@@ -296,7 +316,9 @@ def _depth_batches(views, caster, batch):
         yield [j], [depth_map(views[j], caster)]
 
 
-MAP_BUDGET = 1 << 29     # bytes of per-view maps (image, depth, edge distance) held at once
+EDGE_LIMIT = 255.0       # px: the edge distance maps are exact up to sqrt(65535) = 255.998
+MAP_PIXEL_BYTES = 10     # per pixel of a view's maps: image, depth (float32), edge² (uint16)
+MAP_BUDGET = 1 << 30     # bytes of per-view maps held at once (~330 views of 640 x 512)
 FACE_CHUNK = 1 << 16     # faces per kernel call (progress and cancel granularity)
 
 
@@ -320,6 +342,12 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
         raise ValueError(f"unknown blend mode {params.blend!r}")
     if params.sampling not in ("bilinear", "nearest"):
         raise ValueError(f"unknown sampling {params.sampling!r}")
+    if int(params.max_views) != params.max_views or params.max_views < 0:
+        raise ValueError(f"max_views must be a whole number >= 0 (0 = every view), not "
+                         f"{params.max_views!r}")
+    if params.edge_margin + params.edge_ramp > EDGE_LIMIT:
+        raise ValueError(f"edge_margin + edge_ramp must be at most {EDGE_LIMIT} px (the edge "
+                         f"distance maps hold distances up to {EDGE_LIMIT:.3f} px)")
     K = len(surface.xyz)
     nv = len(views)
     if g_ref is None:
@@ -337,9 +365,14 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
     t_maps = t_kernel = 0.0
 
     if K and nv:
-        order, start, count, fc, fr, fn = _face_groups(surface)
-        xyz = np.ascontiguousarray(surface.xyz, dtype=np.float64)
-        per_view = [v.camera.width * v.camera.height * 12 for v in views]
+        # texel work arrays in visiting order (no copy if the surface is in it already)
+        groups = getattr(surface, "_face_groups", None)      # from in_visit_order
+        texels, start, count, fc, fr, fn = groups if groups is not None else \
+            _face_groups(surface)
+        inplace = texels is None or bool(np.array_equal(texels, np.arange(K)))
+        xyz = np.ascontiguousarray(surface.xyz if inplace else surface.xyz[texels],
+                                   dtype=np.float64)
+        per_view = [v.camera.width * v.camera.height * MAP_PIXEL_BYTES for v in views]
         groups, cur, size = [], [], 0
         for k, b in enumerate(per_view):
             if cur and size + b > MAP_BUDGET and not want_median:
@@ -358,16 +391,17 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
         for grp in groups:
             key = (tuple(grp), params.depth_edge_rel)
             if map_cache is not None and key in map_cache:
-                va, off, maps = map_cache[key]
+                va, off, maps, emap = map_cache[key]
                 done += len(grp)
                 yield done, total
             else:
                 gv = [views[k] for k in grp]
                 va = _view_arrays(gv)
                 off = np.zeros(len(grp), np.int64)
-                off[1:] = np.cumsum([per_view[k] // 12 for k in grp])[:-1]
-                P = sum(per_view[k] // 12 for k in grp)
-                maps = np.empty((P, 3), np.float32)    # image, depth, edge distance
+                off[1:] = np.cumsum([per_view[k] // MAP_PIXEL_BYTES for k in grp])[:-1]
+                P = sum(per_view[k] // MAP_PIXEL_BYTES for k in grp)
+                maps = np.empty((P, 2), np.float32)    # image, depth
+                emap = np.empty(P, np.uint16)          # squared edge distance
                 t = time.perf_counter()
                 for js, Ds in _depth_batches(gv, caster, 4 * get_num_threads()):
                     Es = edge_distances(Ds, params.depth_edge_rel)
@@ -378,34 +412,39 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                         if img_k.shape != (H, W):
                             raise ValueError(f"image {k} is {img_k.shape[::-1]} px, its "
                                              f"camera {W} x {H}")
-                        pack_maps(maps, int(off[j]), img_k, np.ascontiguousarray(D),
+                        pack_maps(maps, emap, int(off[j]), img_k, np.ascontiguousarray(D),
                                   np.ascontiguousarray(E))
                         done += 1
                     t_maps += time.perf_counter() - t
                     yield done, total
                     t = time.perf_counter()
                 if map_cache is not None:
-                    map_cache[key] = (va, off, maps)
+                    map_cache[key] = (va, off, maps, emap)
             t = time.perf_counter()
             for c0 in range(0, len(start), FACE_CHUNK):
                 sl = slice(c0, c0 + FACE_CHUNK)
                 cnt = np.zeros((n_blocks, len(grp), N_COUNTERS), np.int64)
-                fuse_faces(start[sl], count[sl], order, fc[sl], fr[sl], fn[sl], xyz,
+                fuse_faces(start[sl], count[sl], fc[sl], fr[sl], fn[sl], xyz,
                            va["view_R"], va["view_t"], va["view_C"], va["view_f"],
-                           va["view_wh"], va["view_cam"], off, maps,
+                           va["view_wh"], va["view_cam"], off, maps, emap,
                            va["cam_kind"], va["cam_meta"], va["cam_table"], va["cam_poly"],
                            cos_max, float(params.border_margin), float(params.border_ramp),
                            float(params.edge_margin), float(params.edge_ramp),
                            float(params.depth_tol_rel), params.sampling == "bilinear",
-                           float(g_ref), int(grp[0]), acc, best, best_view, want_median,
-                           med, cnt)
+                           float(g_ref), int(grp[0]), int(params.max_views), acc, best,
+                           best_view, want_median, med, cnt)
                 counts[grp] += cnt.sum(axis=0)
                 counts[grp, 0] = counts[grp, 1:].sum(axis=1)   # candidates: all outcomes
                 done += 1
                 t_kernel += time.perf_counter() - t
                 yield done, total
                 t = time.perf_counter()
-            del maps
+            del maps, emap
+        del xyz
+        if not inplace:     # back to the surface's texel order
+            for a in (acc, best, best_view, med if want_median else None):
+                if a is not None:
+                    a[texels] = a.copy()
     else:
         for k in range(nv):
             yield k + 1, nv
@@ -434,4 +473,5 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                   angle=best[:, 2].astype(np.float32), gsd=best[:, 3].astype(np.float32),
                   distance=best[:, 4].astype(np.float32), stats=stats, g_ref=g_ref,
                   timings={"visibility (depth maps)": t_maps,
-                           "sampling and fusion": t_kernel})
+                           "sampling and fusion": t_kernel},
+                  view_groups=len(groups) if K and nv else 1)

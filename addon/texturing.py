@@ -18,7 +18,7 @@ import numpy as np
 from . import __version__
 from .errors import SurveyError
 from .network import CameraNetwork
-from .projection import FORMULA, ProjectionParams, fuse_steps
+from .projection import FORMULA, ProjectionParams, fuse_steps, in_visit_order
 
 CHANNELS = ("T", "n", "std", "best", "angle", "gsd", "distance")  # plus the viewer "Y", "A"
 NO_DATA_Y = -273.15  # degC in the viewer channel Y where T is NaN (and A = 0)
@@ -118,6 +118,21 @@ def _no_huge_page_stalls():
             switch(old)
 
 
+def _trim_heap() -> None:
+    """Hands freed heap memory back to the system (glibc's malloc_trim; nothing elsewhere).
+    Between stages, glibc kept ~200 MB of freed medium-sized arrays here (numba's and
+    numpy's temporaries), which then added to the next stage's peak."""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):      # not glibc (musl)
+        pass
+
+
 def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: str,
               options: TexturingOptions | None = None, exr_path: str | None = None,
               overwrite: bool = False, log=None):
@@ -200,6 +215,10 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log):
         plan_tiles(opt.texture_size, opt.texture_size, n_views=n_hold)   # to fuse whole)
     caster = RayCaster(V, F)  # built once: median GSD and visibility share it
     gsd_median, gsd_info = median_gsd(CameraNetwork(views), V, F, caster=caster)
+    from .zbuffer import can_rasterise
+
+    if all(can_rasterise(v.camera) for v in views):
+        caster.release()       # depth maps are rasterised: Embree's BVH is not needed now
     texel = opt.texel_size if opt.texel_size else (None if opt.texture_size else gsd_median)
     atlas = unwrap(V, F, texel_size=None if opt.existing_uv is not None else texel,
                    texture_size=opt.texture_size, padding=opt.padding,
@@ -225,6 +244,10 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log):
     for ti, faces in enumerate(tiles):
         t = time.perf_counter()
         surface = rasterize(atlas, faces=faces)
+        # in the order fusion visits the texels: its work arrays are then streams, and no
+        # copy of the positions is made
+        surface = in_visit_order(surface)
+        _trim_heap()
         t_rast += time.perf_counter() - t
         t = time.perf_counter()
         fusion = yield from _project(surface, views, images, caster, opt.params, g_ref, cache,
@@ -247,6 +270,10 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log):
         covered[r, c] = True
         chart[r, c] = atlas.chart[surface.face]
         g_ref = fusion.g_ref
+        if fusion.view_groups > 1 and opt.params.max_views and ti == 0:
+            warnings.append(f"the views were fused in {fusion.view_groups} groups (memory): "
+                            f"each group contributed up to {opt.params.max_views} views per "
+                            "texel (--max-views), so a texel may use more in all")
         if len(tiles) > 1:
             surface = fusion = None
     del cache

@@ -67,6 +67,10 @@ class _ProjectSettings:
                                ("median", "Median", "Median of the views")])
     max_angle: FloatProperty(name="Max View Angle", default=75.0, min=1.0, max=89.0,
                              description="Largest angle between view and surface normal (°)")
+    max_views: IntProperty(name="Max Views", default=16, min=0, max=10000,
+                           description="Per texel, fuse at most this many views: the "
+                                       "best-ranked for its face that pass every test "
+                                       "(0: every view)")
     use_image_mask: BoolProperty(name="Image Mask", default=False,
                                  description="Per image: keep pixels at or above the threshold "
                                              "of its normalised range, largest component only")
@@ -110,7 +114,8 @@ class _ProjectSettings:
             valid_range=(self.valid_min, self.valid_max) if self.use_valid_range
             else (None, None),
             texture_size=self.texture_size or None, texel_size=self.texel_size or None,
-            params=ProjectionParams(max_angle=self.max_angle, blend=self.blend),
+            params=ProjectionParams(max_angle=self.max_angle, blend=self.blend,
+                                    max_views=self.max_views),
             image_mask=MaskSpec(mode="threshold", threshold=self.mask_threshold)
             if self.use_image_mask else None)
         self._source = context.active_object
@@ -165,7 +170,8 @@ class _ProjectSettings:
         if self.use_valid_range:
             layout.prop(self, "valid_min")
             layout.prop(self, "valid_max")
-        for p in ("texture_size", "texel_size", "blend", "max_angle", "use_image_mask"):
+        for p in ("texture_size", "texel_size", "blend", "max_angle", "max_views",
+                  "use_image_mask"):
             layout.prop(self, p)
         if self.use_image_mask:
             layout.prop(self, "mask_threshold")

@@ -80,6 +80,17 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"'{text}' is not WIDTHxHEIGHT, e.g. 640x512") from None
 
 
+def _views(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number of views >= 0 "
+                                         "(0 = every view)")
+    return n
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="thermal_batch.py",
@@ -158,6 +169,9 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--max-angle", type=float, default=75.0,
                    help="largest view angle from the surface normal, degrees (default 75)")
     t.add_argument("--sampling", choices=["bilinear", "nearest"], default="bilinear")
+    t.add_argument("--max-views", type=_views, default=16,
+                   help="per texel, fuse at most this many views: the best-ranked for its "
+                        "face that pass every test (default 16; 0 = every view)")
     d = ap.add_argument_group("display and inspection")
     d.add_argument("--palette", default="iron",
                    help="iron, rainbow, white-hot, black-hot, arctic, lava, inferno, magma, "
@@ -474,7 +488,7 @@ def _project(ext, args, network, objs, coll, out, extra_report=None, points=None
         raise texturing.SurveyError("the mesh has no UV map to keep.", args.mesh,
                                     hint="Leave out --keep-uvs to unwrap it.")
     params = projection.ProjectionParams(max_angle=args.max_angle, blend=args.blend,
-                                         sampling=args.sampling)
+                                         sampling=args.sampling, max_views=args.max_views)
     masks = import_module(ext.__name__ + ".addon.masks")
     spec = masks.MaskSpec(mode="threshold", threshold=args.mask_threshold) \
         if args.image_mask == "threshold" else None

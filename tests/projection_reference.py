@@ -169,6 +169,7 @@ def fuse_steps(surface, views, images, caster, params=None):
     best_dist = np.full(K, np.nan)
     med_idx, med_T = [], []
     stats = []
+    per_view = []
     for k, (view, img) in enumerate(zip(views, images)):
         st = ViewStats()
         stats.append(st)
@@ -183,6 +184,13 @@ def fuse_steps(surface, views, images, caster, params=None):
                                                   g_ref, st, texel_index=texels)
         else:
             idx, T, w, ang, gs, ds = _empty()
+        per_view.append((idx, T, w, ang, gs, ds))
+        yield k + 1, len(views)
+
+    if params.max_views:
+        per_view = _ranked_selection(per_view, views, face, faces_u, fc, fn, g_ref,
+                                     int(params.max_views), stats)
+    for k, (idx, T, w, ang, gs, ds) in enumerate(per_view):
         if len(idx):
             n[idx] += 1
             # float64 sums: the spread sum(w T^2)/sum(w) - mean^2 keeps ~1e-12 degC here
@@ -200,7 +208,6 @@ def fuse_steps(surface, views, images, caster, params=None):
             if params.blend == "median":
                 med_idx.append(idx)
                 med_T.append(T)
-        yield k + 1, len(views)
 
     seen = n > 0
     T_out = np.full(K, np.nan)
@@ -220,6 +227,34 @@ def fuse_steps(surface, views, images, caster, params=None):
                   angle=best_angle.astype(np.float32), gsd=best_gsd.astype(np.float32),
                   distance=best_dist.astype(np.float32),
                   stats=stats, g_ref=g_ref)
+
+
+def _ranked_selection(per_view, views, face, faces_u, fc, fn, g_ref, M, stats):
+    """max_views = M: per texel only the first M usable samples in the ranking of its face
+    (face-centre cos θ · (g_ref / g)², largest first, ties by view index); the others are
+    counted as "beyond max views" instead of used."""
+    ks = np.concatenate([np.full(len(p[0]), k) for k, p in enumerate(per_view)])
+    idx = np.concatenate([p[0] for p in per_view])
+    g = np.searchsorted(faces_u, face[idx])              # the texel's face group
+    C = np.array([v.center for v in views])[ks]
+    f = np.array([np.sqrt(v.camera.fx * v.camera.fy) for v in views])[ks]
+    d = C - fc[g]
+    dist = np.linalg.norm(d, axis=1)
+    key = np.einsum("ij,ij->i", d, fn[g]) / dist * (g_ref * f) ** 2 / dist ** 2
+    o = np.lexsort((ks, -key, idx))                       # by texel, then rank
+    rank = np.empty(len(o), np.int64)
+    si = idx[o]
+    first = np.r_[0, np.flatnonzero(si[1:] != si[:-1]) + 1]
+    rank[o] = np.arange(len(o)) - np.repeat(first, np.diff(np.r_[first, len(o)]))
+    keep = rank < M
+    out, s0 = [], 0
+    for k, p in enumerate(per_view):
+        m = keep[s0:s0 + len(p[0])]
+        s0 += len(p[0])
+        stats[k].used -= int((~m).sum())
+        stats[k].rejected["beyond max views"] += int((~m).sum())
+        out.append(tuple(a[m] for a in p))
+    return out
 
 
 def _group_median(K: int, idx_list, val_list) -> np.ndarray:

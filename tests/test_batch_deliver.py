@@ -35,7 +35,8 @@ def job(tmp_path_factory):
         os.path.join(ROOT, "scripts", "thermal_batch.py"), "--cameras", paths["sparse"],
         "--images", paths["colmap_celsius"], "--mesh", paths["mesh"], "--out", str(out),
         "--viewer", "--ortho", "--ortho-pixel", "40", "--ortho-plane", "0", str(y0), "2",
-        "0", "-1", "0", "--ortho-depth", "0.3", "--points", str(base / "cloud.ply"))
+        "0", "-1", "0", "--ortho-depth", "0.3", "--points", str(base / "cloud.ply"),
+        "--max-views", "3")
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     return paths, out, cloud, json.loads((out / "report.json").read_text()), cmd
@@ -94,3 +95,25 @@ def test_bad_points_cloud_fails_before_the_run(job, tmp_path):
     assert r.returncode == 2 and "missing.ply" in r.stderr and "point cloud" in r.stderr
     assert "Traceback" not in r.stderr and "projection" not in r.stderr
     assert not (out / "temperature.exr").exists()
+
+
+def test_max_views_reaches_the_fusion(job):
+    """--max-views 3 of 12 views: the report states it, no texel fuses more, and the views
+    ranked out are counted per image."""
+    rep = job[3]
+    assert rep["fusion"]["parameters"]["max_views"] == 3
+    assert 1.0 < rep["coverage"]["mean_views_per_texel"] <= 3.0
+    beyond = [e["rejected"]["beyond max views"] for e in rep["images"].values()]
+    assert sum(beyond) > 0
+
+
+def test_bad_max_views_is_refused(job, tmp_path):
+    paths = job[0]
+    out = tmp_path / "job3"
+    cmd = python_script_cmd(
+        os.path.join(ROOT, "scripts", "thermal_batch.py"), "--cameras", paths["sparse"],
+        "--images", paths["colmap_celsius"], "--mesh", paths["mesh"], "--out", str(out),
+        "--max-views", "-1")
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 2 and "--max-views" in r.stderr and "every view" in r.stderr
+    assert not out.exists()

@@ -40,7 +40,7 @@ def scene(tmp_path_factory):
     return surface, net.views, images, RayCaster(s.vertices, s.faces)
 
 
-def _compare(a, b, tol_T, flips=0.0):
+def _compare(a, b, tol_T, flips=0.0, ranked=False):
     seen_a, seen_b = a.n > 0, b.n > 0
     # the same texels are seen (a handful may flip where a texel sits on a margin)
     assert (seen_a != seen_b).sum() <= 1e-4 * len(a.n) + 2
@@ -63,6 +63,8 @@ def _compare(a, b, tol_T, flips=0.0):
     assert a.g_ref == b.g_ref
     for sa, sb in zip(a.stats, b.stats):
         assert abs(sa.used - sb.used) <= 1e-3 * max(sb.used, 1) + 2
+        if ranked:      # the kernel tests no view beyond a texel's max_views
+            continue
         for r in projection.REASONS:
             if r == "angle" or r == "outside image":
                 continue   # the kernel culls by a cone, the reference by a rectangle
@@ -86,23 +88,91 @@ def test_kernel_matches_numpy_reference(scene, blend, sampling):
     assert sum(s.rejected["occluded"] for s in got.stats) > 100
 
 
-def test_view_groups_give_the_same_result(scene, monkeypatch):
-    """Fusing in groups of views (memory budget) gives what one pass gives."""
+@pytest.mark.parametrize("blend,sampling", [("weighted", "bilinear"), ("best", "nearest"),
+                                            ("median", "bilinear")])
+def test_max_views_matches_numpy_reference(scene, blend, sampling):
+    """max_views = 3 of 10 views: each texel fuses the first 3 usable views in its face's
+    ranking, as the reference selects them from all usable samples."""
     surface, views, images, caster = scene
-    whole = projection.fuse(surface, views, images, caster)
-    monkeypatch.setattr(projection, "MAP_BUDGET", 3 * 160 * 128 * 12)   # 3 views a group
+    p = ProjectionParams(blend=blend, sampling=sampling, max_views=3)
+    got = projection.fuse(surface, views, images, caster, p)
+    want = ref.fuse(surface, views, images, caster, p)
+    every = projection.fuse(surface, views, images, caster,
+                            ProjectionParams(blend=blend, sampling=sampling, max_views=0))
+    assert got.n.max() == 3 and (every.n > 3).mean() > 0.15    # the limit bites
+    np.testing.assert_array_equal(got.n, np.minimum(every.n, 3))   # never fewer views
+    if sampling == "bilinear":
+        _compare(got, want, tol_T=0.02, ranked=True)
+    else:
+        _compare(got, want, tol_T=1e-4, flips=0.005, ranked=True)
+    # every candidate sample is counted once: used, rejected, or beyond max views
+    beyond = sum(s.rejected["beyond max views"] for s in got.stats)
+    assert beyond > 0.1 * sum(s.used for s in got.stats)
+    for s in got.stats:
+        assert s.candidates == s.used + sum(s.rejected.values())
+    # the views used are the best-ranked: the fused weight per view is higher on average
+    seen = (got.n > 0) & (every.n > 3)
+    assert np.mean(got.gsd[seen] <= every.gsd[seen] + 1e-9) > 0.99
+
+
+def test_view_groups_give_the_same_result(scene, monkeypatch):
+    """Fusing in groups of views (memory budget) gives what one pass gives (every view
+    fused); with max_views each group selects its own, and the groups are reported."""
+    surface, views, images, caster = scene
+    every = ProjectionParams(max_views=0)
+    whole = projection.fuse(surface, views, images, caster, every)
+    monkeypatch.setattr(projection, "MAP_BUDGET", 3 * 160 * 128 * projection.MAP_PIXEL_BYTES)
     monkeypatch.setattr(projection, "FACE_CHUNK", 200)
     steps = []
-    parts = projection.fuse(surface, views, images, caster,
+    parts = projection.fuse(surface, views, images, caster, every,
                             progress=lambda k, n: steps.append((k, n)) and False)
     assert steps[-1][0] == steps[-1][1] and len(steps) > len(views) + 4
     np.testing.assert_array_equal(whole.n, parts.n)
     np.testing.assert_array_equal(whole.best, parts.best)
     np.testing.assert_allclose(whole.T, parts.T, atol=1e-5)
     assert [s.used for s in whole.stats] == [s.used for s in parts.stats]
+    assert whole.view_groups == 1 and parts.view_groups == 4     # 3 + 3 + 3 + 1 views
+    two = projection.fuse(surface, views, images, caster, ProjectionParams(max_views=2))
+    assert two.view_groups == 4 and two.n.max() > 2 and two.n.max() <= 8
 
 
 def test_cancel_from_progress(scene):
     surface, views, images, caster = scene
     with pytest.raises(KeyboardInterrupt):
         projection.fuse(surface, views, images, caster, progress=lambda k, n: k >= 2)
+
+
+def test_surface_in_visiting_order_gives_the_same_texture(scene):
+    """in_visit_order reorders the texels (no copies in the kernel then); every texel gets
+    exactly the values it gets in the rasteriser's order."""
+    surface, views, images, caster = scene
+    a = projection.fuse(surface, views, images, caster)
+    moved = projection.in_visit_order(surface)
+    assert not np.array_equal(moved.face, surface.face)          # really another order
+    b = projection.fuse(moved, views, images, caster)
+    for name in ("T", "n", "std", "best", "angle", "gsd", "distance"):
+        np.testing.assert_array_equal(surface.image(getattr(a, name)),
+                                      moved.image(getattr(b, name)), err_msg=name)
+    with pytest.raises(ValueError, match="permutation"):
+        surface.take(np.zeros(len(surface), np.int64))
+
+
+@pytest.mark.parametrize("bad,match", [({"max_views": -1}, "max_views"),
+                                       ({"max_views": 2.5}, "max_views"),
+                                       ({"edge_margin": 200.0, "edge_ramp": 100.0},
+                                        "edge_margin")])
+def test_bad_parameters_are_refused(scene, bad, match):
+    surface, views, images, caster = scene
+    with pytest.raises(ValueError, match=match):
+        projection.fuse(surface, views, images, caster, ProjectionParams(**bad))
+
+
+def test_released_ray_caster_builds_again(scene):
+    surface, views, images, caster = scene
+    o = np.array([[0.0, -30.0, 2.0]])
+    d = np.array([[0.0, 1.0, 0.0]])
+    before = caster.intersect(o, d)
+    caster.release()
+    after = caster.intersect(o, d)
+    assert np.isfinite(before[0][0]) and before[0][0] == after[0][0]
+    assert before[1][0] == after[1][0]

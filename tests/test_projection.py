@@ -99,6 +99,28 @@ def test_accuracy_and_coverage_float_celsius(survey, celsius):
     assert all(e["units"] == "celsius" for e in rep["images"].values())
 
 
+@pytest.mark.parametrize("max_views", [0, 4])
+def test_accuracy_with_every_view_and_with_few(survey, celsius, max_views):
+    """The accuracy and coverage goals hold when every usable view is fused (0) and when
+    each texel takes only the 4 best-ranked of its face (most texels here have more)."""
+    result, net = _run(survey, survey["colmap_celsius"], survey["sparse"],
+                       params=ProjectionParams(max_views=max_views))
+    V, F = _mesh(survey)
+    m = _metrics(result, survey, V, F, net.views)
+    assert m["coverage"] >= 0.97, m["coverage"]
+    assert m["median"] <= 0.03 and m["p90"] <= 0.15 and abs(m["bias"]) <= 0.03, m
+    n, n16 = result.fusion.n, celsius[0].fusion.n
+    if max_views:
+        assert n.max() == 4 and (n16 > 4).mean() > 0.5
+        np.testing.assert_array_equal(n, np.minimum(n16, 4))
+        beyond = sum(e["rejected"]["beyond max views"]
+                     for e in result.report["images"].values())
+        assert beyond > 0
+    else:
+        np.testing.assert_array_equal(n, n16)     # 16 views: the default takes them all
+    assert result.report["fusion"]["parameters"]["max_views"] == max_views
+
+
 def test_no_leakage_from_the_occluder(survey, celsius):
     """Texels of the facade behind the occluder, in a band around its outline, keep the
     facade's temperature (the occluder is > 5 °C colder)."""
