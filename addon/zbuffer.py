@@ -14,6 +14,12 @@ normalised point lies inside a triangle's projection sees that triangle's plane 
 is the first hit: the same number as the ray cast, with no interpolation. Both sides of a
 triangle count, as for Embree. Pixel points are binned in a grid of cells so that a triangle
 visits only the pixels under its bounding box. Views run in parallel, one per thread.
+
+Faces go in clusters of 64 along a Z-curve (face_clusters, vertices renumbered in order of
+use so that their reads are nearly a stream). A cluster whose bounding sphere is nearer to
+no pixel it may cover than what those pixels already hold is skipped (occlusion culling on
+tiles of 8 x 8 cells): the map stays exactly the same, and a building's far side costs
+almost nothing. Clusters facing the camera go first.
 """
 
 from __future__ import annotations
@@ -148,13 +154,16 @@ def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl,
 
 
 @njit(parallel=True, error_model="numpy")
-def depth_maps(V, F, view_R, view_C, view_bins, pix_off, grids, starts, orders, pixs,
-               bin_start, D, n_blocks):
+def depth_maps(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_off, grids, starts,
+               orders, pixs, bin_start, D, n_blocks, hidden):
     """Depth maps of several views into D (float64, inf-initialised, view k at pix_off[k]).
 
-    ``view_bins[k]`` selects the view's camera bins; the bins of camera b are
-    grids[b], starts[bin_start[b, 0]:...], orders/pixs[bin_start[b, 1]:...]. Views go in
-    ``n_blocks`` parallel blocks (one per thread)."""
+    ``F`` lists the faces by cluster (see face_clusters): cluster g is F[cl_start[g]:
+    cl_start[g + 1]], within the sphere (cl_c[g], cl_r[g]), mean normal cl_n[g] (only
+    the order of work depends on it). ``view_bins[k]`` selects the
+    view's camera bins; the bins of camera b are grids[b], starts[bin_start[b, 0]:...],
+    orders/pixs[bin_start[b, 1]:...]. Views go in ``n_blocks`` parallel blocks (one per
+    thread). ``hidden[k]`` receives the number of clusters view k skipped as hidden."""
     nv = view_R.shape[0]
     nvert = V.shape[0]
     # a block of views per thread, whose work arrays are allocated once (first touches of
@@ -165,17 +174,48 @@ def depth_maps(V, F, view_R, view_C, view_bins, pix_off, grids, starts, orders, 
         P = np.empty((nvert, 3))
         A = np.empty((nvert, 2))          # normalised coordinates (z > Z_NEAR only)
         Dl = np.empty(np.int64(bin_start[:, 2].max()) if bin_start.shape[0] else 0)
+        ncl = cl_r.shape[0]
+        ckey = np.empty(ncl)      # nearest possible hit of each cluster
+        cbox = np.empty((ncl, 4), np.int64)
         for k in range(blk * per, min(nv, (blk + 1) * per)):
-            _depth_map(V, F, view_R[k], view_C[k], view_bins[k], pix_off[k], grids, starts,
-                       orders, pixs, bin_start, D, P, A, Dl)
+            hidden[k] = _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, view_R[k], view_C[k],
+                                   view_bins[k], pix_off[k], grids, starts, orders, pixs,
+                                   bin_start, D, P, A, Dl, ckey, cbox)
+
+
+TILE = 8        # cells per side of the occlusion tiles
+
+
+@njit(inline="always", error_model="numpy")
+def _tile_max(Dl, start, gnx, gny, ti, tj):
+    """Largest depth of the pixels of tile (ti, tj) (TILE x TILE cells)."""
+    mx = -np.inf
+    for j in range(tj * TILE, min((tj + 1) * TILE, gny)):
+        i0 = ti * TILE
+        i1 = min((ti + 1) * TILE, gnx)
+        for q in range(start[np.uint64(j * gnx + i0)], start[np.uint64(j * gnx + i1)]):
+            d = Dl[np.uint64(q)]
+            if not d <= mx:          # NaN-safe: inf and NaN win
+                mx = d
+    return mx
 
 
 @njit(error_model="numpy")
-def _depth_map(V, F, R, C, b, off, grids, starts, orders, pixs, bin_start, D, P, A, Dl_all):
-    """One view's depth map into D[off:] (see depth_maps); P, A, Dl_all: work arrays."""
+def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, orders, pixs,
+               bin_start, D, P, A, Dl_all, ckey, cbox):
+    """One view's depth map into D[off:] (see depth_maps); P, A, Dl_all, ckey, cbox: work
+    arrays. Returns the number of clusters skipped as hidden.
+
+    Clusters facing the camera (their mean normal) go first. A cluster whose bounding
+    sphere projects onto
+    tiles whose pixels all already hold a depth <= its nearest distance (|centre - C| -
+    radius) cannot lower any of them (a face's hit lies in the sphere): it is skipped,
+    which gives the same map exactly (a building's far side, mostly). So does a cluster
+    outside the pixels' box."""
     nvert = V.shape[0]
     grid = grids[b]
-    ncell = int(grid[4]) * int(grid[5]) + 1
+    gnx, gny = int(grid[4]), int(grid[5])
+    ncell = gnx * gny + 1
     start = starts[bin_start[b, 0]:bin_start[b, 0] + ncell]
     npx = bin_start[b, 2]
     order = orders[bin_start[b, 1]:bin_start[b, 1] + npx]
@@ -183,6 +223,7 @@ def _depth_map(V, F, R, C, b, off, grids, starts, orders, pixs, bin_start, D, P,
     Dl = Dl_all[:npx]
     Dl[:] = np.inf
     gx0, gy0 = grid[0], grid[1]
+    ihx, ihy = grid[6], grid[7]
     gx1 = gx0 + grid[2] * grid[4]
     gy1 = gy0 + grid[3] * grid[5]
     for v in range(nvert):
@@ -197,51 +238,120 @@ def _depth_map(V, F, R, C, b, off, grids, starts, orders, pixs, bin_start, D, P,
             A[v, 0] = P[v, 0] / z
             A[v, 1] = P[v, 1] / z
     poly = np.empty((4, 3))
-    for f in range(F.shape[0]):
-        a = np.uint64(F[f, 0])
-        bb = np.uint64(F[f, 1])
-        c = np.uint64(F[f, 2])
-        za, zb, zc = P[a, 2], P[bb, 2], P[c, 2]
-        front = za > Z_NEAR and zb > Z_NEAR and zc > Z_NEAR
-        if front:
-            # outside the pixels' box: nothing to do (the common case, cheaply)
-            if (max(A[a, 0], A[bb, 0], A[c, 0]) < gx0 or min(A[a, 0], A[bb, 0], A[c, 0]) > gx1
-                    or max(A[a, 1], A[bb, 1], A[c, 1]) < gy0
-                    or min(A[a, 1], A[bb, 1], A[c, 1]) > gy1):
+    ntx = (gnx + TILE - 1) // TILE
+    nty = (gny + TILE - 1) // TILE
+    tmax = np.full(ntx * nty, np.inf)        # per tile: an upper bound of its depths
+    dirty = np.zeros(ntx * nty, np.bool_)    # tmax to be recomputed
+    # --- clusters: the pixel tiles their sphere may cover (cbox, -1: no culling), order
+    ncl = cl_r.shape[0]
+    for g in range(ncl):
+        dx = cl_c[g, 0] - C[0]
+        dy = cl_c[g, 1] - C[1]
+        dz = cl_c[g, 2] - C[2]
+        r = cl_r[g]
+        ckey[g] = math.sqrt(dx * dx + dy * dy + dz * dz) - r     # nearest possible hit
+        zc = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
+        cbox[g, 0] = -1
+        if zc - r > max(Z_NEAR, 1e-6 * r):
+            xc = R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz
+            yc = R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz
+            a = xc / zc
+            bn = yc / zc
+            # |x/z - xc/zc| <= r (1 + |xc/zc|) / (zc - r) for every point of the sphere
+            sl = r * (1.0 + max(abs(a), abs(bn))) / (zc - r)
+            i0 = int(math.floor((a - sl - gx0) * ihx - 1e-7))
+            i1 = int(math.floor((a + sl - gx0) * ihx + 1e-7))
+            j0 = int(math.floor((bn - sl - gy0) * ihy - 1e-7))
+            j1 = int(math.floor((bn + sl - gy0) * ihy + 1e-7))
+            if i1 < 0 or j1 < 0 or i0 >= gnx or j0 >= gny:
+                ckey[g] = np.inf                  # projects outside the pixels: skip
+                cbox[g, 0] = -2
                 continue
-        elif za <= Z_NEAR and zb <= Z_NEAR and zc <= Z_NEAR:
+            cbox[g, 0] = max(i0, 0) // TILE
+            cbox[g, 1] = min(i1, gnx - 1) // TILE
+            cbox[g, 2] = max(j0, 0) // TILE
+            cbox[g, 3] = min(j1, gny - 1) // TILE
+    n_hidden = 0
+    # two sweeps in storage order (a sort by distance scattered the vertex reads and cost
+    # more than it saved): clusters facing the camera first, then the others, mostly
+    # hidden behind them
+    for gi in range(2 * ncl):
+        g = gi if gi < ncl else gi - ncl
+        facing = ((C[0] - cl_c[g, 0]) * cl_n[g, 0] + (C[1] - cl_c[g, 1]) * cl_n[g, 1]
+                  + (C[2] - cl_c[g, 2]) * cl_n[g, 2]) > 0.0
+        if cbox[g, 0] == -2 or facing != (gi < ncl):
             continue
-        if front:    # the plane is computed only if a pixel centre is inside
-            _raster_tri(A[a, 0], A[a, 1], A[bb, 0], A[bb, 1], A[c, 0], A[c, 1],
-                        0.0, 0.0, 0.0, 0.0, grid, start, pix, Dl, P, a, bb, c, True)
-            continue
-        nx_, ny_, nz_, dc = _plane(P, a, bb, c)     # of the triangle, camera frame
-        # clip against z = Z_NEAR (Sutherland-Hodgman), then fan
-        m = 0
-        idx = (a, bb, c)
-        for e in range(3):
-            p0 = idx[e]
-            p1 = idx[(e + 1) % 3]
-            z0 = P[p0, 2]
-            z1 = P[p1, 2]
-            if z0 > Z_NEAR:
-                poly[m, 0] = P[p0, 0]
-                poly[m, 1] = P[p0, 1]
-                poly[m, 2] = z0
-                m += 1
-            if (z0 > Z_NEAR) != (z1 > Z_NEAR):
-                tt = (Z_NEAR - z0) / (z1 - z0)
-                poly[m, 0] = P[p0, 0] + tt * (P[p1, 0] - P[p0, 0])
-                poly[m, 1] = P[p0, 1] + tt * (P[p1, 1] - P[p0, 1])
-                poly[m, 2] = Z_NEAR
-                m += 1
-        for q in range(1, m - 1):
-            _raster_tri(poly[0, 0] / poly[0, 2], poly[0, 1] / poly[0, 2],
-                        poly[q, 0] / poly[q, 2], poly[q, 1] / poly[q, 2],
-                        poly[q + 1, 0] / poly[q + 1, 2], poly[q + 1, 1] / poly[q + 1, 2],
-                        nx_, ny_, nz_, dc, grid, start, pix, Dl, P, a, bb, c, False)
+        if cbox[g, 0] >= 0 and ckey[g] > 0.0:
+            hidden = True
+            for tj in range(cbox[g, 2], cbox[g, 3] + 1):
+                for ti in range(cbox[g, 0], cbox[g, 1] + 1):
+                    t = tj * ntx + ti
+                    if dirty[t]:
+                        tmax[t] = _tile_max(Dl, start, gnx, gny, ti, tj)
+                        dirty[t] = False
+                    if not tmax[t] <= ckey[g]:
+                        hidden = False
+                        break
+                if not hidden:
+                    break
+            if hidden:
+                n_hidden += 1
+                continue
+        for f in range(cl_start[g], cl_start[g + 1]):
+            # (written out here: as an inlined function of its own it cost an atomic
+            # incref/decref pair per array argument and face, 45 % of the time)
+            a = np.uint64(F[f, 0])
+            bb = np.uint64(F[f, 1])
+            c = np.uint64(F[f, 2])
+            za, zb, zc = P[a, 2], P[bb, 2], P[c, 2]
+            front = za > Z_NEAR and zb > Z_NEAR and zc > Z_NEAR
+            if front:
+                # outside the pixels' box: nothing to do (the common case, cheaply)
+                if (max(A[a, 0], A[bb, 0], A[c, 0]) < gx0
+                        or min(A[a, 0], A[bb, 0], A[c, 0]) > gx1
+                        or max(A[a, 1], A[bb, 1], A[c, 1]) < gy0
+                        or min(A[a, 1], A[bb, 1], A[c, 1]) > gy1):
+                    continue
+            elif za <= Z_NEAR and zb <= Z_NEAR and zc <= Z_NEAR:
+                continue
+            if front:    # the plane is computed only if a pixel centre is inside
+                _raster_tri(A[a, 0], A[a, 1], A[bb, 0], A[bb, 1], A[c, 0], A[c, 1],
+                            0.0, 0.0, 0.0, 0.0, grid, start, pix, Dl, P, a, bb, c, True)
+                continue
+            nx_, ny_, nz_, dc = _plane(P, a, bb, c)     # of the triangle, camera frame
+            # clip against z = Z_NEAR (Sutherland-Hodgman), then fan
+            m = 0
+            idx = (a, bb, c)
+            for e in range(3):
+                p0 = idx[e]
+                p1 = idx[(e + 1) % 3]
+                z0 = P[p0, 2]
+                z1 = P[p1, 2]
+                if z0 > Z_NEAR:
+                    poly[m, 0] = P[p0, 0]
+                    poly[m, 1] = P[p0, 1]
+                    poly[m, 2] = z0
+                    m += 1
+                if (z0 > Z_NEAR) != (z1 > Z_NEAR):
+                    tt = (Z_NEAR - z0) / (z1 - z0)
+                    poly[m, 0] = P[p0, 0] + tt * (P[p1, 0] - P[p0, 0])
+                    poly[m, 1] = P[p0, 1] + tt * (P[p1, 1] - P[p0, 1])
+                    poly[m, 2] = Z_NEAR
+                    m += 1
+            for q in range(1, m - 1):
+                _raster_tri(poly[0, 0] / poly[0, 2], poly[0, 1] / poly[0, 2],
+                            poly[q, 0] / poly[q, 2], poly[q, 1] / poly[q, 2],
+                            poly[q + 1, 0] / poly[q + 1, 2], poly[q + 1, 1] / poly[q + 1, 2],
+                            nx_, ny_, nz_, dc, grid, start, pix, Dl, P, a, bb, c, False)
+        if cbox[g, 0] >= 0:
+            for tj in range(cbox[g, 2], cbox[g, 3] + 1):
+                for ti in range(cbox[g, 0], cbox[g, 1] + 1):
+                    dirty[tj * ntx + ti] = True
+        else:                # faces anywhere (near or behind the camera): all tiles
+            dirty[:] = True
     for q in range(npx):
         D[off + order[q]] = Dl[q]
+    return n_hidden
 
 
 @njit(nogil=True, error_model="numpy")
@@ -319,8 +429,91 @@ def _packed_bins(cams):
     return packed
 
 
-def rasterised_depth_maps(views, V, F) -> list[np.ndarray]:
-    """(H, W) float64 depth maps of views (all rasterisable), computed in parallel."""
+CLUSTER = 64    # faces per occlusion-culling cluster
+
+
+@njit(parallel=True, error_model="numpy")
+def _spheres(V, Fs, cl_start):
+    """Bounding spheres of the face clusters (centre: their vertices' box centre; radius
+    widened by 1e-9 relative so that rounding never puts a hit outside) and their
+    area-weighted normal sums."""
+    n = cl_start.shape[0] - 1
+    cc = np.empty((n, 3))
+    cr = np.empty(n)
+    cn = np.zeros((n, 3))
+    for g in prange(n):
+        lo = np.full(3, np.inf)
+        hi = np.full(3, -np.inf)
+        for f in range(cl_start[g], cl_start[g + 1]):
+            for e in range(3):
+                v = Fs[f, e]
+                for d in range(3):
+                    lo[d] = min(lo[d], V[v, d])
+                    hi[d] = max(hi[d], V[v, d])
+        r2 = 0.0
+        for d in range(3):
+            cc[g, d] = 0.5 * (lo[d] + hi[d])
+        for f in range(cl_start[g], cl_start[g + 1]):     # area-weighted normal sum
+            a, b, c = Fs[f, 0], Fs[f, 1], Fs[f, 2]
+            ux, uy, uz = V[b, 0] - V[a, 0], V[b, 1] - V[a, 1], V[b, 2] - V[a, 2]
+            wx, wy, wz = V[c, 0] - V[a, 0], V[c, 1] - V[a, 1], V[c, 2] - V[a, 2]
+            cn[g, 0] += uy * wz - uz * wy
+            cn[g, 1] += uz * wx - ux * wz
+            cn[g, 2] += ux * wy - uy * wx
+        for f in range(cl_start[g], cl_start[g + 1]):
+            for e in range(3):
+                v = Fs[f, e]
+                q = 0.0
+                for d in range(3):
+                    q += (V[v, d] - cc[g, d]) ** 2
+                r2 = max(r2, q)
+        cr[g] = math.sqrt(r2) * (1.0 + 1e-9) + 1e-12 * (1.0 + abs(cc[g, 0]) + abs(cc[g, 1])
+                                                         + abs(cc[g, 2]))
+    return cc, cr, cn
+
+
+_CLUSTERS: list = []
+
+
+def face_clusters(V, F):
+    """Faces in clusters of CLUSTER, consecutive along a Z-curve of their centroids:
+    (vertices in order of first use by those faces (N', 3) float64, the faces in that
+    order and numbering (F', 3) int64, cluster starts (G + 1,), centres (G, 3), radii
+    (G,), normal sums (G, 3)).
+    Cached for the last meshes (a survey's batches of views share them)."""
+    for key, val in _CLUSTERS:
+        if key[0] is V and key[1] is F:
+            return val
+    from .fusion_kernel import interleave_bits
+
+    Vd = np.ascontiguousarray(V, dtype=np.float64)
+    Fd = np.ascontiguousarray(F, dtype=np.int64)
+    if len(Fd):
+        cen = Vd[Fd].mean(axis=1)
+        lo = cen.min(axis=0)
+        span = np.maximum(cen.max(axis=0) - lo, 1e-12)
+        q = np.minimum(((cen - lo) / span * 1024).astype(np.int64), 1023)
+        Fs = np.ascontiguousarray(Fd[np.argsort(interleave_bits(q, 10), kind="stable")])
+    else:
+        Fs = Fd.reshape(0, 3)
+    # vertices renumbered in order of first use: the faces' vertex reads, a random gather
+    # that cost as much as all the rasterising, become nearly a stream
+    used, first = np.unique(Fs.ravel(), return_index=True)
+    by_use = np.argsort(first, kind="stable")
+    rank = np.empty(len(Vd), np.int64)
+    rank[used[by_use]] = np.arange(len(used))
+    Vs = np.ascontiguousarray(Vd[used[by_use]])
+    Fs = np.ascontiguousarray(rank[Fs])
+    cl_start = np.r_[np.arange(0, len(Fs), CLUSTER), len(Fs)].astype(np.int64)
+    cc, cr, cn = _spheres(Vs, Fs, cl_start)
+    val = (Vs, Fs, cl_start, cc, cr, cn)
+    _CLUSTERS[:] = _CLUSTERS[-1:] + [((V, F), val)]
+    return val
+
+
+def rasterised_depth_maps(views, V, F, stats: dict | None = None) -> list[np.ndarray]:
+    """(H, W) float64 depth maps of views (all rasterisable), computed in parallel.
+    ``stats``: receives "clusters" (how many) and "hidden" (per view, clusters skipped)."""
     from numba import get_num_threads
 
     from .network import unique_cameras
@@ -332,11 +525,16 @@ def rasterised_depth_maps(views, V, F) -> list[np.ndarray]:
     off = np.zeros(len(views), np.int64)
     off[1:] = np.cumsum(sizes)[:-1]
     D = np.full(int(sum(sizes)), np.inf)
-    depth_maps(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, np.int64),
+    hidden = np.zeros(len(views), np.int64)
+    Vs, Fs, cl_start, cc, cr, cn = face_clusters(V, F)
+    depth_maps(Vs, Fs, cl_start, cc, cr, cn,
                np.ascontiguousarray([v.R for v in views], dtype=np.float64).reshape(-1, 3, 3),
                np.ascontiguousarray([v.center for v in views], dtype=np.float64).reshape(-1, 3),
                np.array(view_bins, np.int64), off, *packed[1:], bin_start, D,
-               get_num_threads())
+               get_num_threads(), hidden)
+    if stats is not None:
+        stats["clusters"] = len(cr)
+        stats["hidden"] = hidden
     return [D[o:o + n].reshape(v.camera.height, v.camera.width)
             for o, n, v in zip(off, sizes, views)]
 
@@ -344,7 +542,7 @@ def rasterised_depth_maps(views, V, F) -> list[np.ndarray]:
 def _cached():
     from .fusion_kernel import _cache_per_module
 
-    for fn in (depth_maps, _depth_map, edge_source):
+    for fn in (depth_maps, _depth_map, edge_source, _spheres, _tile_max):
         _cache_per_module(fn)
 
 

@@ -74,3 +74,40 @@ def test_camera_inside_a_box_every_ray_hits():
 def test_fisheye_is_left_to_ray_casting():
     assert not zbuffer.can_rasterise(thermal_camera("opencv", 64, 48).__class__(
         "OPENCV_FISHEYE", 64, 48, [30.0, 30.0, 32.0, 24.0, 0.01, 0.0, 0.0, 0.0]))
+
+
+def _dense_box_survey():
+    """The synthetic building's box triangulated finely (as the benchmark's, smaller)."""
+    from addon import synthetic_thermal as st
+
+    V, F, side = st._box(st.BUILDING_BOX, (24, 16, 12), np.random.default_rng(0))
+    scene = st.ThermalScene(V, F, np.zeros(len(F), np.int64), side)
+    return V, F, st.survey_network(thermal_camera("opencv", 160, 128), scene, 4, 0).views
+
+
+@pytest.mark.parametrize("mesh", ["survey", "dense box"])
+@pytest.mark.parametrize("cluster", [1, 7, 64])
+def test_occlusion_culling_gives_the_same_maps(tmp_path, monkeypatch, cluster, mesh):
+    """Clusters of faces hidden behind what is already drawn are skipped; the maps are the
+    same, bit for bit, as with one cluster of every face (which nothing can hide)."""
+    if mesh == "survey":     # occluder, ground, large faces
+        paths = write_survey(str(tmp_path), n_views=4, width=160, height=128,
+                             supersample=1, seed=2, ground=True)
+        s = paths["scene"]
+        V, F = s.vertices, s.faces
+        views = survey_network(thermal_camera("opencv", 160, 128), s, 4, 2).views
+    else:
+        V, F, views = _dense_box_survey()
+    monkeypatch.setattr(zbuffer, "CLUSTER", 10 ** 9)
+    monkeypatch.setattr(zbuffer, "_CLUSTERS", [])
+    whole = zbuffer.rasterised_depth_maps(views, V, F)
+    monkeypatch.setattr(zbuffer, "CLUSTER", cluster)
+    monkeypatch.setattr(zbuffer, "_CLUSTERS", [])
+    stats = {}
+    culled = zbuffer.rasterised_depth_maps(views, V, F, stats)
+    assert stats["clusters"] > 2
+    if mesh == "dense box" and cluster <= 7:   # convex: every view's far side is hidden
+        assert (stats["hidden"] > 0.05 * stats["clusters"]).all(), stats
+    for a, b in zip(whole, culled):
+        assert np.isfinite(a).mean() > 0.2
+        np.testing.assert_array_equal(a, b)
