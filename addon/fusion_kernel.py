@@ -610,6 +610,38 @@ def _chunk_views(cand, c0, c1, X, m, la, lb, lk, lns, samples, need, max_views, 
     return need
 
 
+@njit(parallel=True, error_model="numpy")
+def finish(acc, best, best_view, med, mode):
+    """The Fusion's float32 arrays from the accumulators (see the module docstring), one
+    parallel pass (numpy took ~2.5 s for these few lines on 9.5 M texels): T (mode 0
+    weighted mean, 1 the best view's T, 2 the median; NaN unseen), n, std (weighted, about
+    the mean; 0 for one view, NaN unseen), best view, angle, gsd, distance. The same
+    float64 operations, in the same order, as the numpy expressions they replace."""
+    K = acc.shape[0]
+    out = np.empty((7, K), np.float32)
+    for i in prange(K):
+        nn = acc[i, 3]
+        if nn > 0:
+            mean = acc[i, 1] / acc[i, 0]
+            var = max(acc[i, 2] / acc[i, 0] - mean * mean, 0.0)
+            if mode == 0:
+                out[0, i] = mean
+            elif mode == 1:
+                out[0, i] = best[i, 1]
+            else:
+                out[0, i] = med[i]
+            out[2, i] = 0.0 if nn == 1 else math.sqrt(var)
+        else:
+            out[0, i] = math.nan
+            out[2, i] = math.nan
+        out[1, i] = nn
+        out[3, i] = best_view[i]
+        out[4, i] = best[i, 2]
+        out[5, i] = best[i, 3]
+        out[6, i] = best[i, 4]
+    return out
+
+
 @njit(error_model="numpy")
 def pack_maps(maps, emap, start, image, depth, edge):
     """maps[start + p] = (image, depth)[p] (float32) and emap[start + p] = edge[p]² rounded
@@ -654,6 +686,7 @@ def _cache_per_module(dispatcher):
 _cache_per_module(fuse_faces)
 _cache_per_module(face_spheres)
 _cache_per_module(group_texels)
+_cache_per_module(finish)
 _cache_per_module(interleave_bits)
 _cache_per_module(visit_order)
 _cache_per_module(pack_maps)

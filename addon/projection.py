@@ -334,7 +334,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
     ``map_cache`` (a dict the caller keeps) holds the maps between calls on parts of one
     atlas (tiles), so depth maps are computed once; ``g_ref`` (m/px) fixes the weights'
     normalisation (default: from this surface; it cancels in every fused value)."""
-    from .fusion_kernel import N_COUNTERS, fuse_faces, pack_maps
+    from .fusion_kernel import N_COUNTERS, finish, fuse_faces, pack_maps
     from .zbuffer import edge_distances
 
     params = params or ProjectionParams()
@@ -441,10 +441,6 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                 t = time.perf_counter()
             del maps, emap
         del xyz
-        if not inplace:     # back to the surface's texel order
-            for a in (acc, best, best_view, med if want_median else None):
-                if a is not None:
-                    a[texels] = a.copy()
     else:
         for k in range(nv):
             yield k + 1, nv
@@ -453,25 +449,14 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
         st.candidates = int(counts[k, 0])
         st.used = int(counts[k, 1])
         st.rejected = {r: int(counts[k, 2 + j]) for j, r in enumerate(REASONS)}
-    n = acc[:, 3]
-    seen = n > 0
-    T_out = np.full(K, np.nan)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        # float64 sums: the spread sum(w T^2)/sum(w) - mean^2 keeps ~1e-12 degC here
-        mean = acc[:, 1] / acc[:, 0]
-        var = np.maximum(acc[:, 2] / acc[:, 0] - mean * mean, 0.0)
-    if params.blend == "weighted":
-        T_out[seen] = mean[seen]
-    elif params.blend == "best":
-        T_out[seen] = best[seen, 1]
-    else:
-        T_out[seen] = med[seen]
-    std = np.where(seen, np.sqrt(var), np.nan)
-    std[seen & (n == 1)] = 0.0
-    return Fusion(T=T_out.astype(np.float32), n=n.astype(np.float32),
-                  std=std.astype(np.float32), best=best_view.astype(np.float32),
-                  angle=best[:, 2].astype(np.float32), gsd=best[:, 3].astype(np.float32),
-                  distance=best[:, 4].astype(np.float32), stats=stats, g_ref=g_ref,
+    # float64 sums: the spread sum(w T^2)/sum(w) - mean^2 keeps ~1e-12 degC here
+    out = finish(acc, best, best_view, med, ("weighted", "best", "median").index(params.blend))
+    del acc, best, best_view, med
+    if K and nv and not inplace:     # back to the surface's texel order
+        out[:, texels] = out.copy()
+    T_out, n, std, bv, angle, gsd, dist = out
+    return Fusion(T=T_out, n=n, std=std, best=bv, angle=angle, gsd=gsd, distance=dist,
+                  stats=stats, g_ref=g_ref,
                   timings={"visibility (depth maps)": t_maps,
                            "sampling and fusion": t_kernel},
                   view_groups=len(groups) if K and nv else 1)
