@@ -21,7 +21,14 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "tests"))
 
 if "bpy" not in sys.modules:
-    os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(prefix="thermal3d-user-")
+    # Blender's user folder for this session (extensions installed by the tests go there,
+    # ~600 MB with the wheels): removed at exit, so that test runs do not fill /tmp
+    _USER = tempfile.mkdtemp(prefix="thermal3d-user-")
+    os.environ["BLENDER_USER_RESOURCES"] = _USER
+    import atexit
+    import shutil
+
+    atexit.register(shutil.rmtree, _USER, True)
 SHARED = os.path.join(os.path.dirname(ROOT), "shared")
 
 

@@ -22,11 +22,16 @@ ARGS = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
 
 def main() -> int:
     if not os.environ.get("THERMAL3D_IN_BLENDER"):
-        env = dict(os.environ, THERMAL3D_IN_BLENDER="1",
-                   BLENDER_USER_RESOURCES=tempfile.mkdtemp(prefix="thermal3d-user-"))
+        import shutil
+
+        user = tempfile.mkdtemp(prefix="thermal3d-user-")
+        env = dict(os.environ, THERMAL3D_IN_BLENDER="1", BLENDER_USER_RESOURCES=user)
         cmd = [bpy.app.binary_path, "-b", "--factory-startup", "--python-exit-code", "1",
                "--python", os.path.abspath(__file__), "--", *ARGS]
-        return subprocess.run(cmd, env=env).returncode
+        try:
+            return subprocess.run(cmd, env=env).returncode
+        finally:
+            shutil.rmtree(user, ignore_errors=True)
     venv = os.path.join(ROOT, ".venv", "lib", f"python{sys.version_info[0]}."
                         f"{sys.version_info[1]}", "site-packages")
     if os.path.isdir(venv):
