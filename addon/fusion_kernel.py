@@ -160,27 +160,30 @@ def _bilinear_at(m, ch, p, W, w00, w01, w10, w11):
 
 
 @njit(inline="always", error_model="numpy", fastmath=_FAST)
-def _nearest(m, ch, off, W, H, u, v):
+def _pixel_at(off, W, H, u, v):
+    """Index (from off, row-major) of the pixel containing (u, v); -1 outside."""
     if not (u >= 0.0 and v >= 0.0):
-        return math.nan
+        return -1
     j = int(u)
     i = int(v)
     if j >= W or i >= H:
-        return math.nan
-    return np.float64(m[np.uint64(off + i * W + j), ch])
+        return -1
+    return off + i * W + j
+
+
+@njit(inline="always", error_model="numpy", fastmath=_FAST)
+def _nearest(m, ch, off, W, H, u, v):
+    p = _pixel_at(off, W, H, u, v)
+    return math.nan if p < 0 else np.float64(m[np.uint64(p), ch])
 
 
 @njit(inline="always", error_model="numpy", fastmath=_FAST)
 def _nearest_edge(emap, off, W, H, u, v):
     """Depth-edge distance (px) of the pixel containing (u, v) from the squared map: the
     float32 square root, i.e. exactly cv2's float32 distance; NaN outside."""
-    if not (u >= 0.0 and v >= 0.0):
-        return math.nan
-    j = int(u)
-    i = int(v)
-    if j >= W or i >= H:
-        return math.nan
-    return np.float64(np.float32(math.sqrt(np.float64(emap[np.uint64(off + i * W + j)]))))
+    p = _pixel_at(off, W, H, u, v)
+    return math.nan if p < 0 else \
+        np.float64(np.float32(math.sqrt(np.float64(emap[np.uint64(p)]))))
 
 
 @njit(inline="always", error_model="numpy")

@@ -84,14 +84,18 @@ def test_viewer_and_survey_date(job):
     assert (out / "ortho.tif").read_bytes() == before
 
 
-def test_bad_points_cloud_fails_before_the_run(job, tmp_path):
-    paths = job[0]
-    out = tmp_path / "job2"
+def _refused(paths, out, *extra):
+    """The batch job on the survey into out with extra arguments (expected to refuse)."""
     cmd = python_script_cmd(
         os.path.join(ROOT, "scripts", "thermal_batch.py"), "--cameras", paths["sparse"],
         "--images", paths["colmap_celsius"], "--mesh", paths["mesh"], "--out", str(out),
-        "--points", str(tmp_path / "missing.ply"))
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+        *extra)
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+
+
+def test_bad_points_cloud_fails_before_the_run(job, tmp_path):
+    out = tmp_path / "job2"
+    r = _refused(job[0], out, "--points", str(tmp_path / "missing.ply"))
     assert r.returncode == 2 and "missing.ply" in r.stderr and "point cloud" in r.stderr
     assert "Traceback" not in r.stderr and "projection" not in r.stderr
     assert not (out / "temperature.exr").exists()
@@ -108,12 +112,7 @@ def test_max_views_reaches_the_fusion(job):
 
 
 def test_bad_max_views_is_refused(job, tmp_path):
-    paths = job[0]
     out = tmp_path / "job3"
-    cmd = python_script_cmd(
-        os.path.join(ROOT, "scripts", "thermal_batch.py"), "--cameras", paths["sparse"],
-        "--images", paths["colmap_celsius"], "--mesh", paths["mesh"], "--out", str(out),
-        "--max-views", "-1")
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    r = _refused(job[0], out, "--max-views", "-1")
     assert r.returncode == 2 and "--max-views" in r.stderr and "every view" in r.stderr
     assert not out.exists()
