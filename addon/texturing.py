@@ -118,6 +118,23 @@ def _no_huge_page_stalls():
             switch(old)
 
 
+def memory_for_texels(views, params, available: int | None = None) -> int | None:
+    """Memory (bytes) left for the atlas's texels once the views' maps are held: the
+    available memory (addon.atlas.available_memory by default; None: unknown) less one
+    group of maps, addon.projection.MAP_BUDGET at most (median fusion: all of them)."""
+    from . import projection
+    from .atlas import available_memory
+
+    if available is None:
+        available = available_memory()
+        if available is None:
+            return None
+    maps = sum(v.camera.width * v.camera.height for v in views) * projection.MAP_PIXEL_BYTES
+    if params.blend != "median":
+        maps = min(maps, projection.MAP_BUDGET)
+    return max(int(available) - int(maps), 0)
+
+
 def _trim_heap() -> None:
     """Hands freed heap memory back to the system (glibc's malloc_trim; nothing elsewhere).
     Between stages, glibc kept ~200 MB of freed medium-sized arrays here (numba's and
@@ -211,8 +228,10 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log):
     # --- atlas
     t = time.perf_counter()
     n_hold = len(views) if opt.params.blend == "median" else 1
+    avail = memory_for_texels(views, opt.params)
     if opt.texture_size:  # refuse before any long computation (tiles when only too big
-        plan_tiles(opt.texture_size, opt.texture_size, n_views=n_hold)   # to fuse whole)
+        plan_tiles(opt.texture_size, opt.texture_size, n_views=n_hold,     # to fuse whole)
+                   available=avail)
     caster = RayCaster(V, F)  # built once: median GSD and visibility share it
     gsd_median, gsd_info = median_gsd(CameraNetwork(views), V, F, caster=caster)
     from .zbuffer import can_rasterise
@@ -224,7 +243,7 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log):
                    texture_size=opt.texture_size, padding=opt.padding,
                    existing_uv=opt.existing_uv)
     H, W = atlas.height, atlas.width
-    tile_rows = opt.tile_rows or plan_tiles(W, H, n_views=n_hold)
+    tile_rows = opt.tile_rows or plan_tiles(W, H, n_views=n_hold, available=avail)
     timings["atlas"] = time.perf_counter() - t
     log(f"atlas {atlas.width} x {atlas.height} texels, {atlas.texel_size * 1000:.1f} mm/texel "
         f"(median GSD {gsd_median * 1000:.1f} mm/px) ({timings['atlas']:.1f} s)")

@@ -81,6 +81,30 @@ def test_memory_plan():
         plan_tiles(32768, 32768, available=22 * gb)
 
 
+def test_maps_are_reserved_before_the_texels():
+    """The views' maps (one group of at most MAP_BUDGET; median: all) are taken from the
+    available memory before the atlas is planned: 200 views of 640 x 512 hold 655 MB, and
+    a 4096² atlas that would fit 2.8 GB whole is then fused in tiles."""
+    from types import SimpleNamespace
+
+    from addon import projection
+    from addon.texturing import memory_for_texels
+
+    gb = 1 << 30
+    views = [SimpleNamespace(camera=SimpleNamespace(width=640, height=512))] * 200
+    maps = 200 * 640 * 512 * projection.MAP_PIXEL_BYTES
+    weighted = projection.ProjectionParams()
+    assert memory_for_texels(views, weighted, available=3 * gb) == 3 * gb - maps
+    many = views * 3                                   # 600 views: over one group's budget
+    assert memory_for_texels(many, weighted, available=3 * gb) == \
+        3 * gb - projection.MAP_BUDGET
+    median = projection.ProjectionParams(blend="median")
+    assert memory_for_texels(many, median, available=8 * gb) == 8 * gb - 3 * maps
+    avail = int(2.8 * gb)                 # a 4096² atlas needs ~1.9 GB (80 % rule)
+    assert plan_tiles(4096, 4096, available=avail) is None
+    assert plan_tiles(4096, 4096, available=memory_for_texels(views, weighted, avail)) > 0
+
+
 def test_huge_page_switch_restored_after_a_job(survey, monkeypatch):
     """The job turns numpy's huge-page madvise off while it runs and restores it after,
     also when it fails (Blender's other numpy work is not affected)."""
