@@ -38,6 +38,13 @@ _FAST = {"contract", "arcp", "nsz", "afn"}
 
 
 @njit(inline="always", error_model="numpy", fastmath=_FAST)
+def _bilinear_weights(fx, fy):
+    """Weights of the four neighbours (top-left, top-right, bottom-left, bottom-right) at
+    fractional offsets fx, fy in [0, 1)."""
+    return (1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy
+
+
+@njit(inline="always", error_model="numpy", fastmath=_FAST)
 def _lens(kind, meta, table, c, x, y, z):
     """Pixel (u, v) of camera-frame point (x, y, z) through camera c's table (meta from
     kernel_meta); (nan, nan) if it does not project. (Whole arrays + index: slicing per sample would cost a view
@@ -69,10 +76,7 @@ def _lens(kind, meta, table, c, x, y, z):
     i = int(fy)
     ax = fx - j
     ay = fy - i
-    w00 = (1.0 - ax) * (1.0 - ay)
-    w01 = ax * (1.0 - ay)
-    w10 = (1.0 - ax) * ay
-    w11 = ax * ay
+    w00, w01, w10, w11 = _bilinear_weights(ax, ay)
     u = (table[c, i, j, 0] * w00 + table[c, i, j + 1, 0] * w01
          + table[c, i + 1, j, 0] * w10 + table[c, i + 1, j + 1, 0] * w11)
     v = (table[c, i, j, 1] * w00 + table[c, i, j + 1, 1] * w01
@@ -550,10 +554,7 @@ def _chunk_views(cand, c0, c1, X, m, la, lb, lk, lns, samples, need, max_views, 
             p = off + y0 * W + x0
             fx = x - x0
             fy = y - y0
-            w00 = (1 - fx) * (1 - fy)
-            w01 = fx * (1 - fy)
-            w10 = (1 - fx) * fy
-            w11 = fx * fy
+            w00, w01, w10, w11 = _bilinear_weights(fx, fy)
             if inb:
                 Dp = _bilinear_at(maps, 1, np.uint64(p), Wu, w00, w01, w10, w11)
             else:
