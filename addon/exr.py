@@ -72,6 +72,29 @@ def _require_openexr():
     return OpenEXR
 
 
+@contextlib.contextmanager
+def _threads(exr):
+    """OpenEXR's global thread pool sized to this machine's cores while a file is written or
+    read, then restored. The pool is empty by default (0 threads), so the bindings compress
+    and decompress on the calling thread: a 4096² file of 9 channels took 4.5 s to write
+    with ZIP here, 2.4 s with 2 threads. The bytes written do not depend on the count."""
+    get = getattr(exr, "global_thread_count", None)
+    put = getattr(exr, "set_global_thread_count", None)
+    if get is None or put is None:          # older bindings: nothing to size
+        yield
+        return
+    old = int(get())
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):        # not Linux
+        n = os.cpu_count() or 1
+    put(max(n, old))
+    try:
+        yield
+    finally:
+        put(old)
+
+
 # --------------------------------------------------------------------------------------
 # writing
 # --------------------------------------------------------------------------------------
@@ -199,7 +222,8 @@ def write_exr(path: str, channels: dict[str, np.ndarray],
                           hint="Choose a writable output folder.") from err
     try:
         try:
-            exr.File(header, chans).write(tmp)
+            with _threads(exr):
+                exr.File(header, chans).write(tmp)
         except Exception as err:  # OpenEXR raises RuntimeError with its own wording
             raise SurveyError(f"Cannot write the EXR file: {err}", path,
                               hint="Check the free disk space and the output folder.") \
@@ -291,7 +315,7 @@ def read_exr(path: str) -> tuple[dict[str, np.ndarray], dict[str, object]]:
 
     captured = io.StringIO()  # the bindings print (not raise) pixel-read failures
     try:
-        with contextlib.redirect_stdout(captured):
+        with contextlib.redirect_stdout(captured), _threads(exr):
             f = exr.File(path, separate_channels=True)
         parts = f.parts
     except Exception as err:

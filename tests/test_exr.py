@@ -159,6 +159,35 @@ def test_bit_exact_round_trip(tmp_path, compression, shape):
     assert attrs["dataWindow"] == ((0, 0), (shape[1] - 1, shape[0] - 1))
 
 
+@pytest.mark.parametrize("compression", ["zip", "piz"])
+def test_threaded_write_gives_the_same_bytes(tmp_path, monkeypatch, compression):
+    """write_exr and read_exr size OpenEXR's thread pool for the call only: the file is the
+    one the bindings write on the calling thread, byte for byte, and the pool is restored."""
+    import contextlib
+
+    channels = {name: random_bits((700, 333), seed) for seed, name in enumerate(NAMES)}
+    before = OpenEXR.global_thread_count()
+    a = write_exr(str(tmp_path / "a.exr"), channels, compression=compression)
+    assert OpenEXR.global_thread_count() == before
+    got, _ = read_exr(a)
+    assert OpenEXR.global_thread_count() == before
+    assert all(same_bits(got[n], channels[n]) for n in NAMES)
+    used = []
+    real = exr_mod._threads
+
+    def spy(exr):
+        used.append(True)
+        return real(exr)
+
+    monkeypatch.setattr(exr_mod, "_threads", spy)
+    write_exr(str(tmp_path / "c.exr"), channels, compression=compression)
+    assert used
+    monkeypatch.setattr(exr_mod, "_threads", lambda exr: contextlib.nullcontext())
+    b = write_exr(str(tmp_path / "b.exr"), channels, compression=compression)
+    with open(a, "rb") as fa, open(b, "rb") as fb:
+        assert fa.read() == fb.read()
+
+
 @pytest.mark.parametrize("compression", COMPRESSIONS)
 def test_every_special_value_in_1x1_channels(tmp_path, compression):
     """One 1x1 channel per special bit pattern: NaN payloads/signs are kept exactly."""
