@@ -115,7 +115,9 @@ def _check_mesh(V, F) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
                           hint="Clean the mesh (delete the broken vertices) and export it "
                                "again.")
     area = _face_areas(V, F)
-    ext = float(np.ptp(V[np.unique(F)], axis=0).max()) if len(F) else 0.0
+    used = np.zeros(len(V), bool)
+    used[F.reshape(-1)] = True
+    ext = float(np.ptp(V[used], axis=0).max()) if len(F) else 0.0
     if not np.any(area > (1e-12 * ext * ext)):
         raise SurveyError(f"all {len(F)} faces of the mesh have zero area (degenerate "
                           "triangles), so there is no surface to texture.",
@@ -124,23 +126,27 @@ def _check_mesh(V, F) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _face_areas(V, F):
-    tri = V[F]
-    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    """(M,) triangle areas (V's units squared), compiled; numpy's np.cross / norm bits."""
+    from .atlas_raster import face_areas
+
+    return face_areas(np.ascontiguousarray(V, dtype=np.float64),
+                      np.ascontiguousarray(F, dtype=np.int64))
 
 
 def _blocks(centroids: np.ndarray, max_faces: int) -> list[np.ndarray]:
     """Spatially compact groups of <= max_faces face indices (median cuts along the longest
     axis of each group's centroid box)."""
-    out, stack = [], [np.arange(len(centroids))]
+    cT = np.ascontiguousarray(np.asarray(centroids).T)   # (3, M): rows reduce fast
+    out, stack = [], [np.arange(len(cT[0]))]
     while stack:
         idx = stack.pop()
         if len(idx) <= max_faces:
             out.append(idx)
             continue
-        c = centroids[idx]
-        axis = int(np.argmax(np.ptp(c, axis=0)))
+        c = [row[idx] for row in cT]            # contiguous gathers (cT[:, idx] is not)
+        axis = int(np.argmax([np.ptp(r) for r in c]))
         half = len(idx) // 2
-        part = np.argpartition(c[:, axis], half)
+        part = np.argpartition(c[axis], half)
         stack.append(idx[part[half:]])
         stack.append(idx[part[:half]])
     return out

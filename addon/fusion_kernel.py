@@ -646,20 +646,26 @@ def finish(acc, best, best_view, med, mode):
     return out
 
 
-@njit(error_model="numpy")
-def pack_maps(maps, emap, start, image, depth, edge):
-    """maps[start + p] = (image, depth)[p] (float32) and emap[start + p] = edge[p]² rounded
+@njit(nogil=True, error_model="numpy")
+def pack_depth(maps, emap, start, depth, edge):
+    """maps[start + p, 1] = depth[p] (float32) and emap[start + p] = edge[p]² rounded
     (uint16, at most EDGE_CLIP) for the pixels p of one view (row-major, any float dtype
     in). ``edge``: cv2's exact Euclidean distances (px), whose squares are integers."""
-    img = image.reshape(-1)
     dep = depth.reshape(-1)
     edg = edge.reshape(-1)
-    for p in range(img.shape[0]):
-        maps[start + p, 0] = img[p]
+    for p in range(dep.shape[0]):
         maps[start + p, 1] = dep[p]
         e = np.float64(edg[p])
         q = e * e
         emap[start + p] = EDGE_CLIP if not q < EDGE_CLIP else np.uint16(round(q))
+
+
+@njit(nogil=True, error_model="numpy")
+def pack_image(maps, start, image):
+    """maps[start + p, 0] = image[p] (float32, °C) for the pixels p of one view."""
+    img = image.reshape(-1)
+    for p in range(img.shape[0]):
+        maps[start + p, 0] = img[p]
 
 
 def _cache_per_module(dispatcher):
@@ -693,4 +699,5 @@ _cache_per_module(group_texels)
 _cache_per_module(finish)
 _cache_per_module(interleave_bits)
 _cache_per_module(visit_order)
-_cache_per_module(pack_maps)
+_cache_per_module(pack_depth)
+_cache_per_module(pack_image)

@@ -324,7 +324,7 @@ FACE_CHUNK = 1 << 16     # faces per kernel call (progress and cancel granularit
 
 def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                params: ProjectionParams | None = None, g_ref: float | None = None,
-               map_cache: dict | None = None):
+               map_cache: dict | None = None, prefetch=None):
     """Generator form of fuse: yields (steps done, steps) - one step per view's depth map
     and one per chunk of faces - and returns the Fusion, so that a Blender modal operator
     can run it step by step and cancel it.
@@ -332,10 +332,12 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
     Views are fused in groups whose maps fit ``MAP_BUDGET`` (median: all at once); each
     group's maps are the view's image (float32 °C), depth map and depth-edge distance.
     ``map_cache`` (a dict the caller keeps) holds the maps between calls on parts of one
-    atlas (tiles), so depth maps are computed once; ``g_ref`` (m/px) fixes the weights'
+    atlas (tiles), so depth maps are computed once; ``prefetch``: an
+    addon.view_maps.MapPrefetch started earlier for these views and the caster's mesh, whose
+    finished depth maps are used (it is stopped here); ``g_ref`` (m/px) fixes the weights'
     normalisation (default: from this surface; it cancels in every fused value)."""
-    from .fusion_kernel import N_COUNTERS, finish, fuse_faces, pack_maps
-    from .zbuffer import edge_distances
+    from .fusion_kernel import N_COUNTERS, finish, fuse_faces
+    from .view_maps import GroupMaps, view_groups
 
     params = params or ProjectionParams()
     if params.blend not in ("weighted", "best", "median"):
@@ -372,15 +374,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
         inplace = texels is None or bool(np.array_equal(texels, np.arange(K)))
         xyz = np.ascontiguousarray(surface.xyz if inplace else surface.xyz[texels],
                                    dtype=np.float64)
-        per_view = [v.camera.width * v.camera.height * MAP_PIXEL_BYTES for v in views]
-        groups, cur, size = [], [], 0
-        for k, b in enumerate(per_view):
-            if cur and size + b > MAP_BUDGET and not want_median:
-                groups.append(cur)
-                cur, size = [], 0
-            cur.append(k)
-            size += b
-        groups.append(cur)
+        groups = view_groups(views, want_median)
         n_chunks = -(-len(start) // FACE_CHUNK)
         total = nv + len(groups) * n_chunks
         done = 0
@@ -395,29 +389,27 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                 done += len(grp)
                 yield done, total
             else:
-                gv = [views[k] for k in grp]
-                va = _view_arrays(gv)
-                off = np.zeros(len(grp), np.int64)
-                off[1:] = np.cumsum([per_view[k] // MAP_PIXEL_BYTES for k in grp])[:-1]
-                P = sum(per_view[k] // MAP_PIXEL_BYTES for k in grp)
-                maps = np.empty((P, 2), np.float32)    # image, depth
-                emap = np.empty(P, np.uint16)          # squared edge distance
                 t = time.perf_counter()
-                for js, Ds in _depth_batches(gv, caster, 4 * get_num_threads()):
-                    Es = edge_distances(Ds, params.depth_edge_rel)
-                    for j, D, E in zip(js, Ds, Es):
-                        k = grp[j]
-                        W, H = views[k].camera.width, views[k].camera.height
-                        img_k = np.ascontiguousarray(images[k], dtype=np.float32)
-                        if img_k.shape != (H, W):
-                            raise ValueError(f"image {k} is {img_k.shape[::-1]} px, its "
-                                             f"camera {W} x {H}")
-                        pack_maps(maps, emap, int(off[j]), img_k, np.ascontiguousarray(D),
-                                  np.ascontiguousarray(E))
-                        done += 1
+                gm = None
+                if prefetch is not None:
+                    gm = prefetch.take(key, getattr(caster, "vertices", None),
+                                       getattr(caster, "faces", None))
+                    prefetch = None
+                gm = gm or GroupMaps(views, grp)
+                gm.add_images(views, images)
+                todo = [j for j in range(len(grp)) if j not in gm.done]
+                done += len(grp) - len(todo)
+                for js, Ds in _depth_batches([views[grp[j]] for j in todo], caster,
+                                             4 * get_num_threads()):
+                    js = [todo[i] for i in js]
+                    gm.add_depths(js, Ds, params.depth_edge_rel)
+                    done += len(js)
                     t_maps += time.perf_counter() - t
                     yield done, total
                     t = time.perf_counter()
+                t_maps += time.perf_counter() - t
+                va, off, maps, emap = gm.arrays()
+                del gm
                 if map_cache is not None:
                     map_cache[key] = (va, off, maps, emap)
             t = time.perf_counter()
@@ -442,6 +434,8 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
             del maps, emap
         del xyz
     else:
+        if prefetch is not None:
+            prefetch.stop()
         for k in range(nv):
             yield k + 1, nv
 

@@ -18,8 +18,10 @@ class RayCaster:
     """A static scene of one triangle mesh (vertices (N,3) float, faces (M,3) int)."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
-        V = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-        F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        V = np.asarray(vertices, dtype=np.float64)
+        F = np.asarray(faces, dtype=np.int64)
+        V = V if V.ndim == 2 and V.shape[1] == 3 else V.reshape(-1, 3)  # the caller's arrays
+        F = F if F.ndim == 2 and F.shape[1] == 3 else F.reshape(-1, 3)  # (zbuffer caches)
         if len(F) == 0:
             raise ValueError("a ray-casting scene needs at least one triangle")
         self.origin = 0.5 * (V.min(axis=0) + V.max(axis=0))

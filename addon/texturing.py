@@ -58,8 +58,10 @@ class TexturingResult:
     images: dict = field(default_factory=dict)   # view key -> (H, W) °C the projection used
 
 
-def _project(surface, views, images, caster, params, g_ref=None, cache=None, tile=(0, 1)):
-    steps = fuse_steps(surface, views, images, caster, params, g_ref=g_ref, map_cache=cache)
+def _project(surface, views, images, caster, params, g_ref=None, cache=None, tile=(0, 1),
+             prefetch=None):
+    steps = fuse_steps(surface, views, images, caster, params, g_ref=g_ref, map_cache=cache,
+                       prefetch=prefetch)
     ti, nt = tile
     while True:
         try:
@@ -155,11 +157,27 @@ def run_steps(network: CameraNetwork, V: np.ndarray, F: np.ndarray, image_dir: s
               overwrite: bool = False, log=None):
     """Generator form of run: yields (stage, done, total) and returns the TexturingResult."""
     with _no_huge_page_stalls():
-        return (yield from _run_steps(network, V, F, image_dir, options, exr_path,
-                                      overwrite, log))
+        jobs: list = []             # background work to stop if the job ends early
+        try:
+            return (yield from _run_steps(network, V, F, image_dir, options, exr_path,
+                                          overwrite, log, jobs))
+        finally:
+            for job in jobs:
+                job.stop()
 
 
-def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log):
+def _start_depth_maps(views, V, F, params):
+    """addon.view_maps.MapPrefetch for these views, or None where the mesh is not one it can
+    safely rasterise yet (its checks come later, with their messages)."""
+    from .view_maps import MapPrefetch
+
+    if not views or len(V) == 0 or F.min() < 0 or F.max() >= len(V) \
+            or not np.isfinite(V).all():
+        return None
+    return MapPrefetch(views, V, F, params)
+
+
+def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs):
     from .atlas import (gutter_fill, median_gsd, plan_tiles, rasterize,
                         tile_faces, unwrap)
     from .projection import ViewStats, reference_gsd
@@ -196,6 +214,12 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log):
     if match.unused:
         warnings.append(f"{len(match.unused)} TIFFs match no camera: "
                         + ", ".join(os.path.basename(p) for p in match.unused[:10]))
+    # the depth maps need only mesh and cameras: they are computed on a background thread
+    # while the images are read and the atlas is made (single-threaded work, mostly)
+    prefetch = _start_depth_maps([v for v in network.views if v.name in match.paths], V, F,
+                                 opt.params)
+    if prefetch is not None:
+        jobs.append(prefetch)
     views, images, per_image = [], [], {}
     for view in network.views:
         path = match.paths.get(view.name)
@@ -270,7 +294,7 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log):
         t_rast += time.perf_counter() - t
         t = time.perf_counter()
         fusion = yield from _project(surface, views, images, caster, opt.params, g_ref, cache,
-                                     (ti, len(tiles)))
+                                     (ti, len(tiles)), prefetch if ti == 0 else None)
         t_proj += time.perf_counter() - t
         for k, v in fusion.timings.items():
             parts[k] = parts.get(k, 0.0) + v

@@ -165,22 +165,40 @@ def depth_maps(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_
     orders/pixs[bin_start[b, 1]:...]. Views go in ``n_blocks`` parallel blocks (one per
     thread). ``hidden[k]`` receives the number of clusters view k skipped as hidden."""
     nv = view_R.shape[0]
-    nvert = V.shape[0]
-    # a block of views per thread, whose work arrays are allocated once (first touches of
-    # fresh memory are slow), not per view
     nblk = max(1, min(nv, n_blocks))
     per = (nv + nblk - 1) // nblk
     for blk in prange(nblk):
-        P = np.empty((nvert, 3))
-        A = np.empty((nvert, 2))          # normalised coordinates (z > Z_NEAR only)
-        Dl = np.empty(np.int64(bin_start[:, 2].max()) if bin_start.shape[0] else 0)
-        ncl = cl_r.shape[0]
-        ckey = np.empty(ncl)      # nearest possible hit of each cluster
-        cbox = np.empty((ncl, 4), np.int64)
-        for k in range(blk * per, min(nv, (blk + 1) * per)):
-            hidden[k] = _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, view_R[k], view_C[k],
-                                   view_bins[k], pix_off[k], grids, starts, orders, pixs,
-                                   bin_start, D, P, A, Dl, ckey, cbox)
+        _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_off,
+                     grids, starts, orders, pixs, bin_start, D, hidden, blk * per,
+                     min(nv, (blk + 1) * per))
+
+
+@njit(nogil=True, error_model="numpy")
+def depth_maps_serial(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_off,
+                      grids, starts, orders, pixs, bin_start, D, n_blocks, hidden):
+    """depth_maps on the calling thread only (``n_blocks`` is ignored), without the GIL and
+    without numba's threading layer: safe on a background thread beside parallel kernels.
+    The same maps bit for bit."""
+    _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_off,
+                 grids, starts, orders, pixs, bin_start, D, hidden, 0, view_R.shape[0])
+
+
+@njit(nogil=True, error_model="numpy")
+def _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_off, grids,
+                 starts, orders, pixs, bin_start, D, hidden, k0, k1):
+    """Views k0 <= k < k1 of depth_maps, one after the other; their work arrays are
+    allocated once (first touches of fresh memory are slow), not per view."""
+    nvert = V.shape[0]
+    P = np.empty((nvert, 3))
+    A = np.empty((nvert, 2))          # normalised coordinates (z > Z_NEAR only)
+    Dl = np.empty(np.int64(bin_start[:, 2].max()) if bin_start.shape[0] else 0)
+    ncl = cl_r.shape[0]
+    ckey = np.empty(ncl)      # nearest possible hit of each cluster
+    cbox = np.empty((ncl, 4), np.int64)
+    for k in range(k0, k1):
+        hidden[k] = _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, view_R[k], view_C[k],
+                               view_bins[k], pix_off[k], grids, starts, orders, pixs,
+                               bin_start, D, P, A, Dl, ckey, cbox)
 
 
 TILE = 8        # cells per side of the occlusion tiles
@@ -384,9 +402,10 @@ def edge_source(D, rel):
     return out
 
 
-def edge_distances(Ds, rel: float) -> list[np.ndarray]:
+def edge_distances(Ds, rel: float, threads: int | None = None) -> list[np.ndarray]:
     """addon.projection.edge_distance(depth_edges(D, rel)) of each depth map, the maps in
-    parallel threads (numba and OpenCV release the GIL)."""
+    ``threads`` parallel threads (default: numba's count; numba and OpenCV release the
+    GIL)."""
     import cv2
     from concurrent.futures import ThreadPoolExecutor
     from numba import get_num_threads
@@ -397,9 +416,10 @@ def edge_distances(Ds, rel: float) -> list[np.ndarray]:
             return np.full(src.shape, 1e6, np.float32)
         return cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
 
-    if len(Ds) <= 1:
+    n = get_num_threads() if threads is None else int(threads)
+    if len(Ds) <= 1 or n <= 1:
         return [one(D) for D in Ds]
-    with ThreadPoolExecutor(max(1, min(get_num_threads(), len(Ds)))) as ex:
+    with ThreadPoolExecutor(max(1, min(n, len(Ds)))) as ex:
         return list(ex.map(one, Ds))
 
 
@@ -511,9 +531,13 @@ def face_clusters(V, F):
     return val
 
 
-def rasterised_depth_maps(views, V, F, stats: dict | None = None) -> list[np.ndarray]:
+def rasterised_depth_maps(views, V, F, stats: dict | None = None,
+                          serial: bool = False) -> list[np.ndarray]:
     """(H, W) float64 depth maps of views (all rasterisable), computed in parallel.
-    ``stats``: receives "clusters" (how many) and "hidden" (per view, clusters skipped)."""
+    ``stats``: receives "clusters" (how many) and "hidden" (per view, clusters skipped).
+    ``serial``: on the calling thread only, without the GIL and without numba's threading
+    layer (for a background thread beside parallel kernels); the same maps bit for bit.
+    Call ``prepare`` first from the main thread: the caches it fills are not locked."""
     from numba import get_num_threads
 
     from .network import unique_cameras
@@ -527,11 +551,12 @@ def rasterised_depth_maps(views, V, F, stats: dict | None = None) -> list[np.nda
     D = np.full(int(sum(sizes)), np.inf)
     hidden = np.zeros(len(views), np.int64)
     Vs, Fs, cl_start, cc, cr, cn = face_clusters(V, F)
-    depth_maps(Vs, Fs, cl_start, cc, cr, cn,
-               np.ascontiguousarray([v.R for v in views], dtype=np.float64).reshape(-1, 3, 3),
-               np.ascontiguousarray([v.center for v in views], dtype=np.float64).reshape(-1, 3),
-               np.array(view_bins, np.int64), off, *packed[1:], bin_start, D,
-               get_num_threads(), hidden)
+    kernel = depth_maps_serial if serial else depth_maps
+    kernel(Vs, Fs, cl_start, cc, cr, cn,
+           np.ascontiguousarray([v.R for v in views], dtype=np.float64).reshape(-1, 3, 3),
+           np.ascontiguousarray([v.center for v in views], dtype=np.float64).reshape(-1, 3),
+           np.array(view_bins, np.int64), off, *packed[1:], bin_start, D,
+           1 if serial else get_num_threads(), hidden)
     if stats is not None:
         stats["clusters"] = len(cr)
         stats["hidden"] = hidden
@@ -539,10 +564,19 @@ def rasterised_depth_maps(views, V, F, stats: dict | None = None) -> list[np.nda
             for o, n, v in zip(off, sizes, views)]
 
 
+def prepare(views, V, F) -> None:
+    """Fills the caches rasterised_depth_maps reads (face clusters of (V, F), the cameras'
+    pixel bins), so that it can then run on another thread."""
+    from .network import unique_cameras
+
+    face_clusters(V, F)
+    _packed_bins(unique_cameras(views)[0])
+
+
 def _cached():
     from .fusion_kernel import _cache_per_module
 
-    for fn in (depth_maps, _depth_map, edge_source, _spheres, _tile_max):
+    for fn in (depth_maps, depth_maps_serial, _depth_range, _depth_map, edge_source, _spheres, _tile_max):
         _cache_per_module(fn)
 
 

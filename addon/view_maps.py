@@ -1,0 +1,163 @@
+"""The per-view maps fusion samples, in groups of views, optionally computed ahead of time.
+
+For every pixel of a view (row-major, p = row * W + col; the pixel's centre is at (col + 0.5,
+row + 0.5) as everywhere in addon.projection) a group holds:
+
+* ``maps[off[j] + p, 0]``: the image, float32 °C (NaN = masked or no data);
+* ``maps[off[j] + p, 1]``: the depth, float32 metres along the pixel's ray to the first
+  surface (inf = no surface), as addon.projection.depth_map defines it;
+* ``emap[off[j] + p]``: the squared distance to the nearest depth edge, uint16 px², clipped
+  at addon.fusion_kernel.EDGE_CLIP (exact: cv2's exact transform gives square roots of
+  integers).
+
+Groups (``view_groups``) are consecutive views whose maps fit ``projection.MAP_BUDGET``
+(median fusion: all views in one group).
+
+``MapPrefetch`` computes the depth and edge maps of the first group on a background thread
+while the job does work that uses one core (reading images, the atlas, the texel raster):
+the survey's depth maps need only the mesh and the cameras. It runs serial compiled code
+that releases the GIL and never enters numba's threading layer, so it is safe beside the
+caller's parallel kernels whatever layer numba uses. ``take`` stops it after the batch it is
+on and hands over the group with the views it finished; fusion computes the others itself.
+The maps are the same bits either way.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+PREFETCH_BATCH = 2       # views per background claim: what take() waits for at most
+
+
+def view_groups(views, median: bool) -> list[list[int]]:
+    """Indices of views in consecutive groups whose maps fit projection.MAP_BUDGET (one
+    group for median fusion, which needs every view's sample of a texel at once)."""
+    from . import projection
+
+    groups, cur, size = [], [], 0
+    for k, v in enumerate(views):
+        b = v.camera.width * v.camera.height * projection.MAP_PIXEL_BYTES
+        if cur and size + b > projection.MAP_BUDGET and not median:
+            groups.append(cur)
+            cur, size = [], 0
+        cur.append(k)
+        size += b
+    groups.append(cur)
+    return groups
+
+
+class GroupMaps:
+    """The maps of one group of views (``grp``: indices into the survey's views); ``done``:
+    the group positions j whose depth and edge maps are in."""
+
+    def __init__(self, views, grp):
+        from .projection import _view_arrays
+
+        self.grp = list(grp)
+        gv = [views[k] for k in self.grp]
+        self.va = _view_arrays(gv)
+        sizes = [v.camera.width * v.camera.height for v in gv]
+        self.off = np.zeros(len(gv), np.int64)
+        self.off[1:] = np.cumsum(sizes)[:-1]
+        P = int(sum(sizes))
+        self.maps = np.empty((P, 2), np.float32)    # image, depth
+        self.emap = np.empty(P, np.uint16)          # squared edge distance
+        self.done: set[int] = set()
+
+    def add_depths(self, js, depths, rel: float, threads: int | None = None) -> None:
+        """Depth maps (H, W) of group positions js, and their edge distances (depth edges
+        at relative jump ``rel``)."""
+        from .fusion_kernel import pack_depth
+        from .zbuffer import edge_distances
+
+        for j, D, E in zip(js, depths, edge_distances(depths, rel, threads)):
+            pack_depth(self.maps, self.emap, int(self.off[j]), np.ascontiguousarray(D),
+                       np.ascontiguousarray(E))
+            self.done.add(j)
+
+    def add_images(self, views, images) -> None:
+        """Every view's image (°C, (H, W) as its camera) into the maps."""
+        from .fusion_kernel import pack_image
+
+        for j, k in enumerate(self.grp):
+            W, H = views[k].camera.width, views[k].camera.height
+            img = np.ascontiguousarray(images[k], dtype=np.float32)
+            if img.shape != (H, W):
+                raise ValueError(f"image {k} is {img.shape[::-1]} px, its camera {W} x {H}")
+            pack_image(self.maps, int(self.off[j]), img)
+
+    def arrays(self):
+        return self.va, self.off, self.maps, self.emap
+
+
+class MapPrefetch:
+    """Depth and edge maps of the first view group, computed on a daemon thread from the
+    moment it is made (see the module docstring). ``key``: the fusion's cache key of that
+    group. Only views whose lens can be rasterised (addon.zbuffer.can_rasterise) are done
+    here; the others are left to fusion (Embree rays)."""
+
+    def __init__(self, views, V, F, params):
+        from .zbuffer import can_rasterise, prepare
+
+        grp = view_groups(views, params.blend == "median")[0]
+        self.key = (tuple(grp), params.depth_edge_rel)
+        self._views = views
+        self._rel = float(params.depth_edge_rel)
+        self._V, self._F = V, F
+        self.group = GroupMaps(views, grp)
+        fast = [j for j, k in enumerate(grp) if can_rasterise(views[k].camera)]
+        self._batches = [fast[b:b + PREFETCH_BATCH]
+                         for b in range(0, len(fast), PREFETCH_BATCH)]
+        self._next = 0
+        self._stop = False
+        self._error: BaseException | None = None
+        self._lock = threading.Lock()
+        if fast:         # the caches the thread reads, filled here (main thread)
+            prepare([views[grp[j]] for j in fast], V, F)
+        self._thread = threading.Thread(target=self._work, name="thermal3d-depth-maps",
+                                        daemon=True)
+        self._thread.start()
+
+    def _claim(self):
+        with self._lock:
+            if self._stop or self._next >= len(self._batches):
+                return None
+            self._next += 1
+            return self._batches[self._next - 1]
+
+    def _work(self) -> None:
+        from .zbuffer import rasterised_depth_maps
+
+        try:
+            while (js := self._claim()) is not None:
+                gv = [self._views[self.group.grp[j]] for j in js]
+                Ds = rasterised_depth_maps(gv, self._V, self._F, serial=True)
+                self.group.add_depths(js, Ds, self._rel, threads=1)
+        except BaseException as err:       # handed to the caller by take()
+            self._error = err
+
+    def stop(self) -> None:
+        """Stops after the current batch and waits for it (the job failed or ended)."""
+        with self._lock:
+            self._stop = True
+        self._thread.join()
+
+    def take(self, key, V, F) -> GroupMaps | None:
+        """The group (stopped, with ``done`` views) if ``key`` and the mesh are the ones it
+        was made for, else None (it is stopped either way). It lets go of the group: the
+        maps are freed with the caller's last reference."""
+        self.stop()
+        same = key == self.key and V is self._V and F is self._F
+        group, self.group = self.group, None
+        self._V = self._F = self._views = None
+        if self._error is not None:
+            raise self._error
+        return group if same else None
+
+    @property
+    def finished(self) -> int:
+        """Views whose depth maps are done (read while it runs: a progress figure)."""
+        group = self.group
+        return len(group.done) if group is not None else 0
