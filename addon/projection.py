@@ -398,7 +398,11 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                 gm = gm or GroupMaps(views, grp)
                 gm.add_images(views, images)
                 todo = [j for j in range(len(grp)) if j not in gm.done]
-                done += len(grp) - len(todo)
+                t_maps += time.perf_counter() - t
+                for _ in range(len(grp) - len(todo)):    # done ahead: one step each still
+                    done += 1
+                    yield done, total
+                t = time.perf_counter()
                 for js, Ds in _depth_batches([views[grp[j]] for j in todo], caster,
                                              4 * get_num_threads()):
                     js = [todo[i] for i in js]
