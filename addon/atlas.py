@@ -625,19 +625,20 @@ def gutter_fill(image: np.ndarray, covered: np.ndarray, chart_id: np.ndarray | N
     ``image`` (H, W) or (H, W, C); ``covered`` bool (H, W). Returns a copy in which every
     uncovered texel within ``iterations`` texels (Chebyshev distance: that many 8-neighbour
     dilation steps; default 3 = the default padding 2 + 1, pass ``atlas.padding + 1``) of a
-    covered texel takes the value of the nearest covered texel (Euclidean, OpenCV distance
-    transform). Covered texels are unchanged bit for bit; texels further away keep their
-    value (NaN).
+    covered texel takes the value of the nearest covered texel (exact Euclidean distance,
+    ties: the first in row-major order; compiled, addon.atlas_raster.gutter_sources).
+    Covered texels are unchanged bit for bit; texels further away keep their value (NaN).
 
     ``chart_id`` (H, W) ints, optional: where an uncovered texel has a chart id >= 0 it takes
     the value of the nearest covered texel *of that chart* (e.g. the chart whose bilinear
     footprint reaches it); uncovered texels with id < 0 take the nearest covered texel of
-    any chart. The ids of covered texels give their charts.
+    any chart. The ids of covered texels give their charts. An owned texel with no covered
+    texel of its chart within ``iterations`` keeps its value.
     """
-    import cv2
+    from .atlas_raster import gutter_sources
 
     img = np.asarray(image)
-    covered = np.asarray(covered, dtype=bool)
+    covered = np.ascontiguousarray(covered, dtype=bool)
     H, W = covered.shape
     if img.shape[:2] != (H, W):
         raise ValueError(f"image {img.shape} and covered {covered.shape} differ in size")
@@ -645,50 +646,20 @@ def gutter_fill(image: np.ndarray, covered: np.ndarray, chart_id: np.ndarray | N
     out = img.copy()
     if r <= 0 or not covered.any() or covered.all():
         return out
-    kernel = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
-
-    def fill_from(cov, target, oy=0, ox=0):
-        """Fill out[target] from the nearest texel of cov (arrays of one window)."""
-        if not target.any() or not cov.any():
-            return
-        src = np.where(cov, 0, 1).astype(np.uint8)
-        _, lab = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5,
-                                                 labelType=cv2.DIST_LABEL_PIXEL)
-        del src
-        h, w = cov.shape
-        lut = np.zeros(int(lab.max()) + 1, np.int64)   # label -> its texel (window index)
-        band = max(1, (1 << 22) // max(w, 1))           # rows at a time: index arrays small
-        for r0 in range(0, h, band):
-            cy, cx = np.nonzero(cov[r0:r0 + band])
-            cy += r0
-            lut[lab[cy, cx]] = cy * w + cx
-        for r0 in range(0, h, band):
-            ty, tx = np.nonzero(target[r0:r0 + band])
-            ty += r0
-            src_lin = lut[lab[ty, tx]]
-            out[ty + oy, tx + ox] = img[src_lin // w + oy, src_lin % w + ox]
-
-    near = cv2.dilate(covered.astype(np.uint8), kernel).astype(bool) & ~covered
     if chart_id is None:
-        fill_from(covered, near)
-        return out
-    cid = np.asarray(chart_id)
-    own = near & (cid >= 0)
-    fill_from(covered, near & ~own)
-    if own.any():
-        yy, xx = np.nonzero(own)
-        ids = cid[yy, xx]
-        order = np.argsort(ids, kind="stable")
-        yy, xx, ids = yy[order], xx[order], ids[order]
-        cuts = np.flatnonzero(np.diff(ids)) + 1
-        for gy, gx, gid in zip(np.split(yy, cuts), np.split(xx, cuts), ids[np.r_[0, cuts]]):
-            y0, y1 = max(gy.min() - r, 0), min(gy.max() + r + 1, H)
-            x0, x1 = max(gx.min() - r, 0), min(gx.max() + r + 1, W)
-            win_cov = covered[y0:y1, x0:x1] & (cid[y0:y1, x0:x1] == gid)
-            target = np.zeros_like(win_cov)
-            target[gy - y0, gx - x0] = True
-            near_c = cv2.dilate(win_cov.astype(np.uint8), kernel).astype(bool)
-            fill_from(win_cov, target & near_c, y0, x0)
+        cid = np.full((1, 1), -1, np.int32)
+    else:
+        cid = np.asarray(chart_id)
+        if cid.shape != (H, W):
+            raise ValueError(f"chart_id {cid.shape} and covered {covered.shape} differ in size")
+        if cid.dtype not in (np.int32, np.int64):
+            cid = cid.astype(np.int64)
+        cid = np.ascontiguousarray(cid)
+    src = np.empty((H, W), np.int32)
+    gutter_sources(covered, cid, chart_id is not None, r, src)
+    at = np.flatnonzero(src.reshape(-1) >= 0)
+    flat_out = out.reshape(H * W, -1)
+    flat_out[at] = img.reshape(H * W, -1)[src.reshape(-1)[at]]
     return out
 
 

@@ -18,12 +18,14 @@ tells which texels are taken when small faces get their extra texel.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
 from .fusion_kernel import _cache_per_module
 
-__all__ = ["rasterize_fast", "face_areas"]
+__all__ = ["rasterize_fast", "face_areas", "gutter_sources"]
 
 _SUB_BITS = 10            # = addon.atlas._SUB_BITS (fixed point: 1/1024 texel)
 _SUB = 1 << _SUB_BITS
@@ -49,6 +51,46 @@ def face_areas(V, F):
         cz = ux * vy - uy * vx
         out[f] = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
     return out
+
+
+@njit(parallel=True, error_model="numpy")
+def gutter_sources(covered, chart, use_chart, r, src):
+    """For addon.atlas.gutter_fill: src[y, x] = y' * W + x' of the covered texel whose value
+    the uncovered texel (y, x) takes, -1 where it keeps its own; int32 (H, W).
+
+    An uncovered texel with a covered texel within Chebyshev distance r takes the nearest
+    covered texel (Euclidean; ties: the first in row-major order of the search window).
+    With ``use_chart`` and chart[y, x] >= 0 only covered texels of that chart count, and
+    one of them must lie within Chebyshev distance r. The nearest is then within
+    r·sqrt(2), so a window of that radius is searched: exact, where a distance transform
+    (cv2's 5x5 mask) approximates."""
+    H, W = covered.shape
+    R = int(math.floor(r * math.sqrt(2.0)))
+    for y in prange(H):
+        for x in range(W):
+            src[y, x] = -1
+            if covered[y, x]:
+                continue
+            own = chart[y, x] if use_chart else -1
+            best = np.int64(-1)
+            bd = np.int64(1) << 62
+            near = False
+            for yy in range(max(y - R, 0), min(y + R + 1, H)):
+                dy = yy - y
+                for xx in range(max(x - R, 0), min(x + R + 1, W)):
+                    if not covered[yy, xx]:
+                        continue
+                    if own >= 0 and chart[yy, xx] != own:
+                        continue
+                    dx = xx - x
+                    if abs(dy) <= r and abs(dx) <= r:
+                        near = True
+                    d2 = dy * dy + dx * dx
+                    if d2 < bd:
+                        bd = d2
+                        best = yy * W + xx
+            if near:
+                src[y, x] = best
 
 
 # ----------------------------------------------------------------------------- per face
@@ -284,7 +326,8 @@ def _normals(Vt, Fc, fe, out):
         out[q, 2] = nz
 
 
-for _fn in (_count, _fill, _clear, _claim, _lost, _compact, _normals, face_areas):
+for _fn in (_count, _fill, _clear, _claim, _lost, _compact, _normals, face_areas,
+            gutter_sources):
     _cache_per_module(_fn)
 del _fn
 

@@ -99,7 +99,7 @@ class MapPrefetch:
     here; the others are left to fusion (Embree rays)."""
 
     def __init__(self, views, V, F, params):
-        from .zbuffer import can_rasterise, prepare
+        from .zbuffer import can_rasterise
 
         grp = view_groups(views, params.blend == "median")[0]
         self.key = (tuple(grp), params.depth_edge_rel)
@@ -114,8 +114,7 @@ class MapPrefetch:
         self._stop = False
         self._error: BaseException | None = None
         self._lock = threading.Lock()
-        if fast:         # the caches the thread reads, filled here (main thread)
-            prepare([views[grp[j]] for j in fast], V, F)
+        self._fast = [views[grp[j]] for j in fast]
         self._thread = threading.Thread(target=self._work, name="thermal3d-depth-maps",
                                         daemon=True)
         self._thread.start()
@@ -128,9 +127,11 @@ class MapPrefetch:
             return self._batches[self._next - 1]
 
     def _work(self) -> None:
-        from .zbuffer import rasterised_depth_maps
+        from .zbuffer import prepare, rasterised_depth_maps
 
         try:
+            if self._fast:     # face clusters and pixel bins (addon.zbuffer's caches)
+                prepare(self._fast, self._V, self._F, serial=True)
             while (js := self._claim()) is not None:
                 gv = [self._views[self.group.grp[j]] for j in js]
                 Ds = rasterised_depth_maps(gv, self._V, self._F, serial=True)

@@ -462,45 +462,64 @@ def _spheres(V, Fs, cl_start):
     cr = np.empty(n)
     cn = np.zeros((n, 3))
     for g in prange(n):
-        lo = np.full(3, np.inf)
-        hi = np.full(3, -np.inf)
-        for f in range(cl_start[g], cl_start[g + 1]):
-            for e in range(3):
-                v = Fs[f, e]
-                for d in range(3):
-                    lo[d] = min(lo[d], V[v, d])
-                    hi[d] = max(hi[d], V[v, d])
-        r2 = 0.0
-        for d in range(3):
-            cc[g, d] = 0.5 * (lo[d] + hi[d])
-        for f in range(cl_start[g], cl_start[g + 1]):     # area-weighted normal sum
-            a, b, c = Fs[f, 0], Fs[f, 1], Fs[f, 2]
-            ux, uy, uz = V[b, 0] - V[a, 0], V[b, 1] - V[a, 1], V[b, 2] - V[a, 2]
-            wx, wy, wz = V[c, 0] - V[a, 0], V[c, 1] - V[a, 1], V[c, 2] - V[a, 2]
-            cn[g, 0] += uy * wz - uz * wy
-            cn[g, 1] += uz * wx - ux * wz
-            cn[g, 2] += ux * wy - uy * wx
-        for f in range(cl_start[g], cl_start[g + 1]):
-            for e in range(3):
-                v = Fs[f, e]
-                q = 0.0
-                for d in range(3):
-                    q += (V[v, d] - cc[g, d]) ** 2
-                r2 = max(r2, q)
-        cr[g] = math.sqrt(r2) * (1.0 + 1e-9) + 1e-12 * (1.0 + abs(cc[g, 0]) + abs(cc[g, 1])
-                                                         + abs(cc[g, 2]))
+        _sphere(V, Fs, cl_start, g, cc, cr, cn)
     return cc, cr, cn
+
+
+@njit(nogil=True, error_model="numpy")
+def _spheres_serial(V, Fs, cl_start):
+    """_spheres on the calling thread (no threading layer, no GIL); the same bits."""
+    n = cl_start.shape[0] - 1
+    cc = np.empty((n, 3))
+    cr = np.empty(n)
+    cn = np.zeros((n, 3))
+    for g in range(n):
+        _sphere(V, Fs, cl_start, g, cc, cr, cn)
+    return cc, cr, cn
+
+
+@njit(nogil=True, error_model="numpy")
+def _sphere(V, Fs, cl_start, g, cc, cr, cn):
+    """Cluster g of _spheres into cc[g], cr[g], cn[g]."""
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for f in range(cl_start[g], cl_start[g + 1]):
+        for e in range(3):
+            v = Fs[f, e]
+            for d in range(3):
+                lo[d] = min(lo[d], V[v, d])
+                hi[d] = max(hi[d], V[v, d])
+    r2 = 0.0
+    for d in range(3):
+        cc[g, d] = 0.5 * (lo[d] + hi[d])
+    for f in range(cl_start[g], cl_start[g + 1]):     # area-weighted normal sum
+        a, b, c = Fs[f, 0], Fs[f, 1], Fs[f, 2]
+        ux, uy, uz = V[b, 0] - V[a, 0], V[b, 1] - V[a, 1], V[b, 2] - V[a, 2]
+        wx, wy, wz = V[c, 0] - V[a, 0], V[c, 1] - V[a, 1], V[c, 2] - V[a, 2]
+        cn[g, 0] += uy * wz - uz * wy
+        cn[g, 1] += uz * wx - ux * wz
+        cn[g, 2] += ux * wy - uy * wx
+    for f in range(cl_start[g], cl_start[g + 1]):
+        for e in range(3):
+            v = Fs[f, e]
+            q = 0.0
+            for d in range(3):
+                q += (V[v, d] - cc[g, d]) ** 2
+            r2 = max(r2, q)
+    cr[g] = math.sqrt(r2) * (1.0 + 1e-9) + 1e-12 * (1.0 + abs(cc[g, 0]) + abs(cc[g, 1])
+                                                     + abs(cc[g, 2]))
 
 
 _CLUSTERS: list = []
 
 
-def face_clusters(V, F):
+def face_clusters(V, F, serial: bool = False):
     """Faces in clusters of CLUSTER, consecutive along a Z-curve of their centroids:
     (vertices in order of first use by those faces (N', 3) float64, the faces in that
     order and numbering (F', 3) int64, cluster starts (G + 1,), centres (G, 3), radii
     (G,), normal sums (G, 3)).
-    Cached for the last meshes (a survey's batches of views share them)."""
+    Cached for the last meshes (a survey's batches of views share them). ``serial``: see
+    rasterised_depth_maps."""
     for key, val in _CLUSTERS:
         if key[0] is V and key[1] is F:
             return val
@@ -525,7 +544,7 @@ def face_clusters(V, F):
     Vs = np.ascontiguousarray(Vd[used[by_use]])
     Fs = np.ascontiguousarray(rank[Fs])
     cl_start = np.r_[np.arange(0, len(Fs), CLUSTER), len(Fs)].astype(np.int64)
-    cc, cr, cn = _spheres(Vs, Fs, cl_start)
+    cc, cr, cn = (_spheres_serial if serial else _spheres)(Vs, Fs, cl_start)
     val = (Vs, Fs, cl_start, cc, cr, cn)
     _CLUSTERS[:] = _CLUSTERS[-1:] + [((V, F), val)]
     return val
@@ -536,8 +555,8 @@ def rasterised_depth_maps(views, V, F, stats: dict | None = None,
     """(H, W) float64 depth maps of views (all rasterisable), computed in parallel.
     ``stats``: receives "clusters" (how many) and "hidden" (per view, clusters skipped).
     ``serial``: on the calling thread only, without the GIL and without numba's threading
-    layer (for a background thread beside parallel kernels); the same maps bit for bit.
-    Call ``prepare`` first from the main thread: the caches it fills are not locked."""
+    layer (for a background thread beside parallel kernels); the same maps bit for bit
+    (see ``prepare``)."""
     from numba import get_num_threads
 
     from .network import unique_cameras
@@ -550,7 +569,7 @@ def rasterised_depth_maps(views, V, F, stats: dict | None = None,
     off[1:] = np.cumsum(sizes)[:-1]
     D = np.full(int(sum(sizes)), np.inf)
     hidden = np.zeros(len(views), np.int64)
-    Vs, Fs, cl_start, cc, cr, cn = face_clusters(V, F)
+    Vs, Fs, cl_start, cc, cr, cn = face_clusters(V, F, serial)
     kernel = depth_maps_serial if serial else depth_maps
     kernel(Vs, Fs, cl_start, cc, cr, cn,
            np.ascontiguousarray([v.R for v in views], dtype=np.float64).reshape(-1, 3, 3),
@@ -564,19 +583,22 @@ def rasterised_depth_maps(views, V, F, stats: dict | None = None,
             for o, n, v in zip(off, sizes, views)]
 
 
-def prepare(views, V, F) -> None:
+def prepare(views, V, F, serial: bool = False) -> None:
     """Fills the caches rasterised_depth_maps reads (face clusters of (V, F), the cameras'
-    pixel bins), so that it can then run on another thread."""
+    pixel bins). A background thread that calls it and then rasterised_depth_maps with
+    ``serial`` must be the only user of this module until it ends: the caches are not
+    locked."""
     from .network import unique_cameras
 
-    face_clusters(V, F)
+    face_clusters(V, F, serial)
     _packed_bins(unique_cameras(views)[0])
 
 
 def _cached():
     from .fusion_kernel import _cache_per_module
 
-    for fn in (depth_maps, depth_maps_serial, _depth_range, _depth_map, edge_source, _spheres, _tile_max):
+    for fn in (depth_maps, depth_maps_serial, _depth_range, _depth_map, edge_source, _spheres,
+               _spheres_serial, _sphere, _tile_max):
         _cache_per_module(fn)
 
 

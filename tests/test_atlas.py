@@ -436,6 +436,49 @@ def test_gutter_fill_respects_chart_ids():
     assert np.all(plain[2:8, 6] == 2.0)
 
 
+@pytest.mark.parametrize("r", [1, 2, 3, 5])
+def test_gutter_fill_is_the_nearest_texel_of_all(r):
+    """Against a search over every covered texel (not a window): each filled texel takes
+    one of its nearest covered texels (of its own chart where it is owned and one of that
+    chart lies within r); the others keep their value."""
+    rng = np.random.default_rng(r)
+    H, W = 40, 50
+    cid = np.full((H, W), -1)
+    for g in range(4):                                   # blobs of four charts
+        y, x = rng.integers(3, H - 8), rng.integers(3, W - 8)
+        cid[y:y + rng.integers(2, 7), x:x + rng.integers(2, 9)] = g
+    cov = (cid >= 0) & (rng.random((H, W)) < 0.8)
+    cid[~cov & (rng.random((H, W)) < 0.1)] = rng.integers(0, 4)      # owned gutter texels
+    cid[~cov & (cid >= 0) & (rng.random((H, W)) < 0.5)] = -1
+    img = np.full((H, W), np.nan, np.float32)
+    img[cov] = rng.permutation(int(cov.sum())).astype(np.float32)   # one value per texel
+    img[~cov & (rng.random((H, W)) < 0.05)] = -7.0                   # kept where not filled
+    out = A.gutter_fill(img, cov, chart_id=cid, iterations=r)
+    cy, cx = np.nonzero(cov)
+    for y in range(H):
+        for x in range(W):
+            if cov[y, x]:
+                assert out[y, x] == img[y, x]
+                continue
+            pick = np.ones(len(cy), bool) if cid[y, x] < 0 else cid[cy, cx] == cid[y, x]
+            cheb = np.maximum(np.abs(cy - y), np.abs(cx - x))
+            if not (pick & (cheb <= r)).any():
+                np.testing.assert_array_equal(out[y, x], img[y, x])
+                continue
+            d2 = np.where(pick, (cy - y) ** 2 + (cx - x) ** 2, 1 << 30)
+            nearest = img[cy[d2 == d2.min()], cx[d2 == d2.min()]]
+            assert out[y, x] in nearest, (y, x)
+
+
+def test_gutter_fill_nearest_may_lie_beyond_the_dilation():
+    """(5, 5) is within 3 texels (Chebyshev) of B only, but A is nearer (Euclidean)."""
+    cov = np.zeros((12, 12), bool)
+    img = np.full((12, 12), np.nan, np.float32)
+    cov[5, 9], img[5, 9] = True, 1.0                        # A: 4 px away, d² = 16
+    cov[8, 8], img[8, 8] = True, 2.0                        # B: (3, 3) away, d² = 18
+    assert A.gutter_fill(img, cov, iterations=3)[5, 5] == 1.0
+
+
 def test_bilinear_sampling_after_gutter_fill_never_reads_nan():
     V, F = bumpy_grid(30)
     at = A.unwrap(V, F, texel_size=0.03)
