@@ -191,20 +191,55 @@ def _nearest_edge(emap, off, W, H, u, v):
 
 
 @njit(inline="always", error_model="numpy")
-def _rank_more(cand, key, nr, nc, take):
+def _better(k1, v1, k2, v2):
+    """The ranking's order: larger key first; equal keys: smaller view index first."""
+    return k1 > k2 or (k1 == k2 and v1 < v2)
+
+
+@njit(error_model="numpy")
+def _rank_more(cand, key, nr, nc, take, tk, tc, rk, rc):
     """Moves the ``take`` best of cand[nr:nc] (largest key; equal keys: smaller view index
-    first) into cand[nr:nr + take] in that order (selection, small lists); returns the new
-    ranked length."""
-    end = min(nc, nr + take)
-    for t in range(nr, end):
-        b = t
-        for c in range(t + 1, nc):
-            if key[c] > key[b] or (key[c] == key[b] and cand[c] < cand[b]):
-                b = c
-        if b != t:
-            cand[t], cand[b] = cand[b], cand[t]
-            key[t], key[b] = key[b], key[t]
-    return end
+    first) into cand[nr:nr + take] in that order, the others after them; returns the new
+    ranked length. One pass keeps the best so far in tk/tc (insertion; few insertions once
+    it is full), a second moves the others to rk/rc: O(nc + insertions · take), where a
+    selection took take · nc comparisons (2 s of the benchmark's kernel)."""
+    T = min(take, nc - nr)
+    if T <= 0:
+        return nr
+    t = 0
+    for c in range(nr, nc):
+        k = key[c]
+        v = cand[c]
+        if t == T:
+            if not _better(k, v, tk[T - 1], tc[T - 1]):
+                continue
+            j = T - 1
+        else:
+            j = t
+            t += 1
+        while j > 0 and _better(k, v, tk[j - 1], tc[j - 1]):
+            tk[j] = tk[j - 1]
+            tc[j] = tc[j - 1]
+            j -= 1
+        tk[j] = k
+        tc[j] = v
+    kT = tk[T - 1]
+    vT = tc[T - 1]
+    w = 0
+    for c in range(nr, nc):
+        k = key[c]
+        v = cand[c]
+        if not (k > kT or (k == kT and v <= vT)):
+            rk[w] = k
+            rc[w] = v
+            w += 1
+    for i in range(T):
+        cand[nr + i] = tc[i]
+        key[nr + i] = tk[i]
+    for i in range(w):
+        cand[nr + T + i] = rc[i]
+        key[nr + T + i] = rk[i]
+    return nr + T
 
 
 @njit(error_model="numpy")
@@ -418,6 +453,10 @@ def fuse_faces(face_start, face_count, face_c, face_r, face_n, xyz,
         key = np.empty(n_views)            # ranking weight of cand[c] for this face
         okv = np.empty(n_views, np.int64)
         keyv = np.empty(n_views)
+        tk = np.empty(n_views)             # _rank_more's work arrays
+        tc = np.empty(n_views, np.int64)
+        rk = np.empty(n_views)
+        rc = np.empty(n_views, np.int64)
         samples = np.empty((CHUNK, n_views if want_median else 1), np.float64)
         X = np.empty((CHUNK, 3))
         la = np.empty((CHUNK, 4))          # sum w, sum w T, sum w T², n
@@ -457,7 +496,7 @@ def fuse_faces(face_start, face_count, face_c, face_r, face_n, xyz,
                     end = nc
                     if max_views > 0:
                         if pos == nr:
-                            nr = _rank_more(cand, key, nr, nc, max_views)
+                            nr = _rank_more(cand, key, nr, nc, max_views, tk, tc, rk, rc)
                         end = nr
                     need = _chunk_views(cand, pos, end, X, m, la, lb, lk, lns, samples,
                                         need, max_views, want_median, N0, N1, N2,
@@ -694,6 +733,7 @@ def _cache_per_module(dispatcher):
 
 
 _cache_per_module(fuse_faces)
+_cache_per_module(_rank_more)
 _cache_per_module(face_spheres)
 _cache_per_module(group_texels)
 _cache_per_module(finish)
