@@ -451,6 +451,12 @@ def fuse_faces(face_start, face_count, face_c, face_r, face_n, xyz,
     for blk in prange(n_blocks):
         cand = np.empty(n_views, np.int64)
         key = np.empty(n_views)            # ranking weight of cand[c] for this face
+        # the views in the previous face's ranking order (max_views): a neighbour's views
+        # rank nearly alike, so the candidates come nearly sorted and _rank_more's
+        # insertions are few; the order found is the same whatever the input order
+        prev = np.arange(n_views)
+        nprev = np.empty(n_views, np.int64)
+        stamp = np.full(n_views, -1, np.int64)
         okv = np.empty(n_views, np.int64)
         keyv = np.empty(n_views)
         tk = np.empty(n_views)             # _rank_more's work arrays
@@ -469,10 +475,17 @@ def fuse_faces(face_start, face_count, face_c, face_r, face_n, xyz,
             _cull(face_c[f, 0], face_c[f, 1], face_c[f, 2], face_r[f], face_n[f, 0],
                   face_n[f, 1], face_n[f, 2], max_angle_cos, vt, okv, keyv)
             nc = 0
-            for k in range(n_views):      # compaction without branches
-                cand[nc] = k
-                key[nc] = keyv[k]
-                nc += okv[k]
+            if max_views > 0:
+                for i in range(n_views):      # compaction without branches
+                    k = prev[i]
+                    cand[nc] = k
+                    key[nc] = keyv[k]
+                    nc += okv[k]
+            else:
+                for k in range(n_views):
+                    cand[nc] = k
+                    key[nc] = keyv[k]
+                    nc += okv[k]
             nr = 0                          # cand[:nr] ranked (with max_views)
             t0 = face_start[f]
             t1 = t0 + face_count[f]
@@ -526,6 +539,17 @@ def fuse_faces(face_start, face_count, face_c, face_r, face_n, xyz,
                     if want_median and ns > 0:
                         s = np.sort(samples[j, :ns])
                         med[i] = 0.5 * (s[(ns - 1) // 2] + s[ns // 2])
+            if nr > 0:      # this face's ranking first, then the others in their order
+                for i in range(nr):
+                    stamp[cand[i]] = f
+                    nprev[i] = cand[i]
+                w = nr
+                for i in range(n_views):
+                    k = prev[i]
+                    if stamp[k] != f:
+                        nprev[w] = k
+                        w += 1
+                prev, nprev = nprev, prev
 
 
 @njit(error_model="numpy", fastmath=_FAST)
