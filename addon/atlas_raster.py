@@ -25,7 +25,7 @@ from numba import njit, prange
 
 from .fusion_kernel import _cache_per_module
 
-__all__ = ["rasterize_fast", "face_areas", "gutter_sources"]
+__all__ = ["rasterize_fast", "face_areas", "uv_areas", "gutter_sources"]
 
 _SUB_BITS = 10            # = addon.atlas._SUB_BITS (fixed point: 1/1024 texel)
 _SUB = 1 << _SUB_BITS
@@ -50,6 +50,18 @@ def face_areas(V, F):
         cy = uz * vx - ux * vz
         cz = ux * vy - uy * vx
         out[f] = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
+    return out
+
+
+@njit(parallel=True, error_model="numpy")
+def uv_areas(uv, F):
+    """(M,) areas of triangles F (M, 3) in the plane of uv (N, 2), in uv's units squared:
+    0.5 |(b - a) x (c - a)|, numpy's operations in numpy's order (the same bits)."""
+    out = np.empty(len(F), np.float64)
+    for f in prange(len(F)):
+        a, b, c = F[f, 0], F[f, 1], F[f, 2]
+        out[f] = 0.5 * abs((uv[b, 0] - uv[a, 0]) * (uv[c, 1] - uv[a, 1])
+                           - (uv[c, 0] - uv[a, 0]) * (uv[b, 1] - uv[a, 1]))
     return out
 
 
@@ -327,7 +339,7 @@ def _normals(Vt, Fc, fe, out):
 
 
 for _fn in (_count, _fill, _clear, _claim, _lost, _compact, _normals, face_areas,
-            gutter_sources):
+            uv_areas, gutter_sources):
     _cache_per_module(_fn)
 del _fn
 

@@ -528,7 +528,9 @@ def face_clusters(V, F, serial: bool = False):
     Vd = np.ascontiguousarray(V, dtype=np.float64)
     Fd = np.ascontiguousarray(F, dtype=np.int64)
     if len(Fd):
-        cen = Vd[Fd].mean(axis=1)
+        from .atlas import face_centroids
+
+        cen = face_centroids(Vd, Fd)
         lo = cen.min(axis=0)
         span = np.maximum(cen.max(axis=0) - lo, 1e-12)
         q = np.minimum(((cen - lo) / span * 1024).astype(np.int64), 1023)
