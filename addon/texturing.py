@@ -303,15 +303,17 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs
             st.used += fs.used
             for r, c in fs.rejected.items():
                 st.rejected[r] += c
-        r, c = surface.rows, surface.cols
+        # linear texel indices: a 1-D scatter is twice as fast as a (rows, cols) one
+        lin = surface.rows.astype(np.int64) * W + surface.cols
         if channels is None:
             channels = {name: np.full((H, W), fills[name], np.float32) for name in CHANNELS}
             covered = np.zeros((H, W), bool)
             chart = np.full((H, W), -1, np.int32)
         for name in CHANNELS:
-            channels[name][r, c] = getattr(fusion, name)
-        covered[r, c] = True
-        chart[r, c] = atlas.chart[surface.face]
+            channels[name].reshape(-1)[lin] = getattr(fusion, name)
+        covered.reshape(-1)[lin] = True
+        chart.reshape(-1)[lin] = atlas.chart[surface.face]
+        del lin
         g_ref = fusion.g_ref
         if fusion.view_groups > 1 and opt.params.max_views and ti == 0:
             warnings.append(f"the views were fused in {fusion.view_groups} groups (memory): "
@@ -348,7 +350,8 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs
     # Y, A: what image viewers (Blender, OpenCV) read as a grey image with alpha: T where it
     # is known (A = 1), NO_DATA_Y with A = 0 elsewhere, so that shaders never meet NaN
     known = np.isfinite(channels["T"])
-    channels["Y"] = np.where(known, channels["T"], np.float32(NO_DATA_Y)).astype(np.float32)
+    channels["Y"] = np.where(known, channels["T"], np.float32(NO_DATA_Y)).astype(np.float32,
+                                                                              copy=False)
     channels["A"] = known.astype(np.float32)
     del known
     timings["gutter"] = time.perf_counter() - t
