@@ -171,8 +171,8 @@ def _start_depth_maps(views, V, F, params):
     safely rasterise yet (its checks come later, with their messages)."""
     from .view_maps import MapPrefetch
 
-    if not views or len(V) == 0 or F.min() < 0 or F.max() >= len(V) \
-            or not np.isfinite(V).all():
+    if not views or V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3 \
+            or len(V) == 0 or F.min() < 0 or F.max() >= len(V) or not np.isfinite(V).all():
         return None
     return MapPrefetch(views, V, F, params)
 
