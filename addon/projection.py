@@ -392,17 +392,26 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                 t = time.perf_counter()
                 gm = None
                 if prefetch is not None:
-                    gm = prefetch.take(key, getattr(caster, "vertices", None),
-                                       getattr(caster, "faces", None))
+                    mesh = getattr(caster, "vertices", None), getattr(caster, "faces", None)
+                    helped = 0
+                    if prefetch.matches(key, *mesh):     # this thread claims views too
+                        for n in prefetch.help():
+                            helped += n
+                            done += n
+                            t_maps += time.perf_counter() - t
+                            yield done, total
+                            t = time.perf_counter()
+                    gm = prefetch.take(key, *mesh)
                     prefetch = None
+                    if gm is not None:                   # done by the background threads
+                        t_maps += time.perf_counter() - t
+                        for _ in range(len(gm.done) - helped):   # one step each still
+                            done += 1
+                            yield done, total
+                        t = time.perf_counter()
                 gm = gm or GroupMaps(views, grp)
                 gm.add_images(views, images)
                 todo = [j for j in range(len(grp)) if j not in gm.done]
-                t_maps += time.perf_counter() - t
-                for _ in range(len(grp) - len(todo)):    # done ahead: one step each still
-                    done += 1
-                    yield done, total
-                t = time.perf_counter()
                 for js, Ds in _depth_batches([views[grp[j]] for j in todo], caster,
                                              4 * get_num_threads()):
                     js = [todo[i] for i in js]

@@ -13,13 +13,13 @@ row + 0.5) as everywhere in addon.projection) a group holds:
 Groups (``view_groups``) are consecutive views whose maps fit ``projection.MAP_BUDGET``
 (median fusion: all views in one group).
 
-``MapPrefetch`` computes the depth and edge maps of the first group on a background thread
+``MapPrefetch`` computes the depth and edge maps of the first group on background threads
 while the job does work that uses one core (reading images, the atlas, the texel raster):
-the survey's depth maps need only the mesh and the cameras. It runs serial compiled code
+the survey's depth maps need only the mesh and the cameras. They run serial compiled code
 that releases the GIL and never enters numba's threading layer, so it is safe beside the
-caller's parallel kernels whatever layer numba uses. ``take`` stops it after the batch it is
-on and hands over the group with the views it finished; fusion computes the others itself.
-The maps are the same bits either way.
+caller's parallel kernels whatever layer numba uses. When fusion needs the maps, its thread
+claims the views that are left too (``help``), then ``take`` hands over the group; views it
+cannot rasterise fusion does itself. The maps are the same bits either way.
 """
 
 from __future__ import annotations
@@ -93,12 +93,17 @@ class GroupMaps:
 
 
 class MapPrefetch:
-    """Depth and edge maps of the first view group, computed on a daemon thread from the
-    moment it is made (see the module docstring). ``key``: the fusion's cache key of that
-    group. Only views whose lens can be rasterised (addon.zbuffer.can_rasterise) are done
-    here; the others are left to fusion (Embree rays)."""
+    """Depth and edge maps of the first view group, computed on daemon threads from the
+    moment it is made (see the module docstring): numba's thread count less one (the
+    caller's thread is busy), at least one. ``key``: the fusion's cache key of that group.
+    Only views whose lens can be rasterised (addon.zbuffer.can_rasterise) are done here;
+    the others are left to fusion (Embree rays). Views go in batches of PREFETCH_BATCH,
+    claimed by whichever thread is free; ``help`` lets the caller's thread claim them too
+    (dynamic: no thread waits for another's share)."""
 
-    def __init__(self, views, V, F, params):
+    def __init__(self, views, V, F, params, workers: int | None = None):
+        from numba import get_num_threads
+
         from .zbuffer import can_rasterise
 
         grp = view_groups(views, params.blend == "median")[0]
@@ -114,48 +119,86 @@ class MapPrefetch:
         self._stop = False
         self._error: BaseException | None = None
         self._lock = threading.Lock()
+        self._ready = threading.Event()        # zbuffer's caches are filled
         self._fast = [views[grp[j]] for j in fast]
-        self._thread = threading.Thread(target=self._work, name="thermal3d-depth-maps",
-                                        daemon=True)
-        self._thread.start()
+        n = max(1, get_num_threads() - 1) if workers is None else max(1, int(workers))
+        self._threads = [threading.Thread(target=self._work, args=(w == 0,),
+                                          name="thermal3d-depth-maps", daemon=True)
+                         for w in range(n)]
+        for t in self._threads:
+            t.start()
 
     def _claim(self):
         with self._lock:
-            if self._stop or self._next >= len(self._batches):
+            if self._stop or self._error is not None or self._next >= len(self._batches):
                 return None
             self._next += 1
             return self._batches[self._next - 1]
 
-    def _work(self) -> None:
-        from .zbuffer import prepare, rasterised_depth_maps
+    def _batch(self, js) -> None:
+        from .zbuffer import rasterised_depth_maps
+
+        gv = [self._views[self.group.grp[j]] for j in js]
+        Ds = rasterised_depth_maps(gv, self._V, self._F, serial=True)
+        self.group.add_depths(js, Ds, self._rel, threads=1)
+
+    def _work(self, first: bool) -> None:
+        from .zbuffer import prepare
 
         try:
-            if self._fast:     # face clusters and pixel bins (addon.zbuffer's caches)
-                prepare(self._fast, self._V, self._F, serial=True)
+            if first:
+                try:
+                    if self._fast:    # face clusters and pixel bins (zbuffer's caches)
+                        prepare(self._fast, self._V, self._F, serial=True)
+                finally:
+                    self._ready.set()
+            self._ready.wait()
             while (js := self._claim()) is not None:
-                gv = [self._views[self.group.grp[j]] for j in js]
-                Ds = rasterised_depth_maps(gv, self._V, self._F, serial=True)
-                self.group.add_depths(js, Ds, self._rel, threads=1)
+                self._batch(js)
         except BaseException as err:       # handed to the caller by take()
             self._error = err
 
+    def matches(self, key, V, F) -> bool:
+        """Whether it was made for this group key and mesh (the same arrays)."""
+        return self.group is not None and key == self.key and V is self._V \
+            and F is self._F
+
+    def help(self):
+        """Generator: claims batches on the calling thread until none is left, yielding
+        the number of views of each (progress; closing it stops claiming)."""
+        self._ready.wait()
+        if self._error is not None:
+            raise self._error
+        while (js := self._claim()) is not None:
+            self._batch(js)
+            yield len(js)
+
+    def join(self) -> None:
+        """Waits until the threads have no more work (nothing is stopped)."""
+        for t in self._threads:
+            t.join()
+
     def stop(self) -> None:
-        """Stops after the current batch and waits for it (the job failed or ended)."""
+        """Stops after the current batches and waits for them (the job failed or ended)."""
         with self._lock:
             self._stop = True
-        self._thread.join()
+        self.join()
 
     def take(self, key, V, F) -> GroupMaps | None:
         """The group (stopped, with ``done`` views) if ``key`` and the mesh are the ones it
         was made for, else None (it is stopped either way). It lets go of the group: the
         maps are freed with the caller's last reference."""
         self.stop()
-        same = key == self.key and V is self._V and F is self._F
+        same = self.matches(key, V, F)
         group, self.group = self.group, None
         self._V = self._F = self._views = None
         if self._error is not None:
             raise self._error
         return group if same else None
+
+    @property
+    def alive(self) -> bool:
+        return any(t.is_alive() for t in self._threads)
 
     @property
     def finished(self) -> int:

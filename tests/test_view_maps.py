@@ -76,14 +76,17 @@ def test_serial_depth_maps_are_the_parallel_ones(survey):
 
 
 @pytest.mark.parametrize("blend", ["weighted", "median"])
-@pytest.mark.parametrize("share", ["all", "some", "none"])
+@pytest.mark.parametrize("share", ["all", "some", "none", "fusion's thread"])
 def test_prefetched_maps_give_the_same_fusion(survey, monkeypatch, blend, share):
     _, views, images, V, F, surface = survey
     params = ProjectionParams(blend=blend)
     caster = RayCaster(V, F)
     assert caster.vertices is V and caster.faces is F     # what the prefetch is keyed on
     plain = _fuse(surface, views, images, caster, params)
-    if share == "none":      # stopped before its first batch
+    if share == "fusion's thread":     # the threads do nothing: fusion claims every view
+        monkeypatch.setattr(view_maps.MapPrefetch, "_work",
+                            lambda self, first: self._ready.set())
+    elif share == "none":    # stopped before its first batch
         monkeypatch.setattr(view_maps.MapPrefetch, "_claim", lambda self: None)
     elif share == "some":    # two batches, then it stops
         real = view_maps.MapPrefetch._claim
@@ -95,12 +98,20 @@ def test_prefetched_maps_give_the_same_fusion(survey, monkeypatch, blend, share)
 
         monkeypatch.setattr(view_maps.MapPrefetch, "_claim", two)
     pf = view_maps.MapPrefetch(views, V, F, params)
-    want = {"all": len(views), "some": 2 * view_maps.PREFETCH_BATCH, "none": 0}[share]
+    want = {"all": len(views), "some": 2 * view_maps.PREFETCH_BATCH, "none": 0,
+            "fusion's thread": 0}[share]
     _wait(pf, want)
-    pf._thread.join()
+    pf.join()
     assert pf.finished == want
+    claimed = []
+    real_batch = view_maps.MapPrefetch._batch
+    monkeypatch.setattr(view_maps.MapPrefetch, "_batch",
+                        lambda self, js: claimed.append(js) or real_batch(self, js))
     _same(plain, _fuse(surface, views, images, caster, params, prefetch=pf))
-    assert pf.group is None and not pf._thread.is_alive()     # the maps went to fusion
+    assert pf.group is None and not pf.alive     # the maps went to fusion
+    # what the threads left, fusion's thread claimed (unless the claims were cut short)
+    assert sum(map(len, claimed)) == (len(views) if share == "fusion's thread" else
+                                      len(views) - want if share == "all" else 0)
 
 
 def test_prefetch_for_another_mesh_is_not_used(survey):
@@ -123,7 +134,7 @@ def test_background_errors_reach_fusion(survey, monkeypatch):
 
     monkeypatch.setattr(zbuffer, "rasterised_depth_maps", broken)
     pf = view_maps.MapPrefetch(views, V, F, ProjectionParams())
-    pf._thread.join()
+    pf.join()
     with pytest.raises(MemoryError, match="depth maps"):
         _fuse(surface, views, images, RayCaster(V, F), ProjectionParams(), prefetch=pf)
 
@@ -155,6 +166,6 @@ def test_failed_job_leaves_no_thread(survey, tmp_path):
                           texturing.TexturingOptions(texture_size=256))
     finally:
         view_maps.MapPrefetch.__init__ = real
-    assert started and not started[0]._thread.is_alive()
+    assert started and not started[0].alive
     assert not any(t.name == "thermal3d-depth-maps" and t.is_alive()
                    for t in threading.enumerate())
