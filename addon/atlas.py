@@ -177,7 +177,10 @@ def _chart_pass(V, F, area, padding, tpu, resolution, max_faces=BLOCK_FACES):
     (F,3) into the concatenated output, vertex_map, uv (texels of that atlas), chart (F,))."""
     import xatlas
 
-    shift = 0.5 * (V.min(axis=0) + V.max(axis=0))   # float32-safe for UTM coordinates
+    from .projection import box
+
+    lo, hi = box(V)
+    shift = 0.5 * (lo + hi)   # float32-safe for UTM coordinates
     Vl = V - shift
     cen = face_centroids(Vl, F)
     blocks = _blocks(cen, max_faces)

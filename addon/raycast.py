@@ -24,7 +24,10 @@ class RayCaster:
         F = F if F.ndim == 2 and F.shape[1] == 3 else F.reshape(-1, 3)  # (zbuffer caches)
         if len(F) == 0:
             raise ValueError("a ray-casting scene needs at least one triangle")
-        self.origin = 0.5 * (V.min(axis=0) + V.max(axis=0))
+        from .projection import box
+
+        lo, hi = box(V)
+        self.origin = 0.5 * (lo + hi)
         self.n_faces = len(F)
         self.vertices, self.faces = V, F   # float64 / int64, for rasterised depth maps
         self._scene = self._mesh = None

@@ -531,8 +531,10 @@ def face_clusters(V, F, serial: bool = False):
         from .atlas import face_centroids
 
         cen = face_centroids(Vd, Fd)
-        lo = cen.min(axis=0)
-        span = np.maximum(cen.max(axis=0) - lo, 1e-12)
+        from .projection import box
+
+        lo, hi = box(cen)
+        span = np.maximum(hi - lo, 1e-12)
         q = np.minimum(((cen - lo) / span * 1024).astype(np.int64), 1023)
         Fs = np.ascontiguousarray(Fd[np.argsort(interleave_bits(q, 10), kind="stable")])
     else:
