@@ -35,21 +35,11 @@ _BLOCKS = 512             # pass 2 work blocks (of about equal texel counts)
 @njit(parallel=True, error_model="numpy")
 def face_areas(V, F):
     """(M,) areas of triangles F (M, 3) over vertices V (N, 3) float64, in V's units squared:
-    half the length of the corners' edge cross product, with numpy's operations in numpy's
-    order (np.cross, then np.linalg.norm), so that the areas are the same bits."""
+    half the length of the corners' edge cross product (_normal: numpy's operations in
+    numpy's order, np.cross then np.linalg.norm), so that the areas are the same bits."""
     out = np.empty(len(F), np.float64)
     for f in prange(len(F)):
-        a, b, c = F[f, 0], F[f, 1], F[f, 2]
-        ux = V[b, 0] - V[a, 0]
-        uy = V[b, 1] - V[a, 1]
-        uz = V[b, 2] - V[a, 2]
-        vx = V[c, 0] - V[a, 0]
-        vy = V[c, 1] - V[a, 1]
-        vz = V[c, 2] - V[a, 2]
-        cx = uy * vz - uz * vy
-        cy = uz * vx - ux * vz
-        cz = ux * vy - uy * vx
-        out[f] = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
+        out[f] = 0.5 * _normal(V, F, f)[0]
     return out
 
 

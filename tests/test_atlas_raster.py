@@ -227,3 +227,20 @@ def test_atlas_rasterize_keeps_normals_per_face(small_faces):
     got_t = A.rasterize(at, small_faces=small_faces, faces=tile)
     assert np.array_equal(got_t.face, ref_t.face)
     assert np.array_equal(got_t.normal, ref_t.normal)
+
+
+def test_compiled_areas_are_numpy_bits():
+    """face_areas and uv_areas (compiled) give numpy's np.cross / norm and UV cross bits."""
+    from addon.atlas_raster import face_areas, uv_areas
+
+    rng = np.random.default_rng(7)
+    V = rng.normal(size=(500, 3)) * np.array([1e5, 3.0, 1e-3])   # UTM-like and tiny
+    F = rng.integers(0, 500, (4000, 3))
+    tri = V[F]
+    ref = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    assert np.array_equal(face_areas(V, F).view(np.int64), ref.view(np.int64))
+    uv = rng.random((500, 2)) * 4096
+    t = uv[F]
+    ref = 0.5 * np.abs((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
+                       - (t[:, 2, 0] - t[:, 0, 0]) * (t[:, 1, 1] - t[:, 0, 1]))
+    assert np.array_equal(uv_areas(uv, F).view(np.int64), ref.view(np.int64))
