@@ -344,8 +344,9 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
     group's maps are the view's image (float32 °C), depth map and depth-edge distance.
     ``map_cache`` (a dict the caller keeps) holds the maps between calls on parts of one
     atlas (tiles), so depth maps are computed once; ``prefetch``: an
-    addon.view_maps.MapPrefetch started earlier for these views and the caster's mesh, whose
-    finished depth maps are used (it is stopped here); ``g_ref`` (m/px) fixes the weights'
+    addon.view_maps.MapPrefetch started earlier for these views and the caster's mesh: this
+    thread claims the views it has not done yet, then takes its maps (it is stopped here
+    either way); ``g_ref`` (m/px) fixes the weights'
     normalisation (default: from this surface; it cancels in every fused value)."""
     from .fusion_kernel import N_COUNTERS, finish, fuse_faces
     from .view_maps import GroupMaps, view_groups
