@@ -25,7 +25,8 @@ from numba import njit, prange
 
 from .fusion_kernel import _cache_per_module
 
-__all__ = ["rasterize_fast", "face_areas", "uv_areas", "gutter_sources"]
+__all__ = ["rasterize_fast", "face_areas", "uv_areas", "gutter_sources", "fill", "scatter",
+           "put", "scatter_take"]
 
 _SUB_BITS = 10            # = addon.atlas._SUB_BITS (fixed point: 1/1024 texel)
 _SUB = 1 << _SUB_BITS
@@ -328,8 +329,38 @@ def _normals(Vt, Fc, fe, out):
         out[q, 2] = nz
 
 
+@njit(parallel=True, error_model="numpy")
+def fill(dst, value):
+    """dst[:] = value for a 1-D array, in parallel (fresh memory is paged in by both
+    cores: a new 4096² image's first touch is what it costs)."""
+    for i in prange(dst.shape[0]):
+        dst[i] = value
+
+
+@njit(parallel=True, error_model="numpy")
+def scatter(lin, src, dst):
+    """dst[lin[k]] = src[k] in parallel (1-D arrays; ``lin`` without repeats, as texel
+    indices row * W + col are)."""
+    for k in prange(lin.shape[0]):
+        dst[lin[k]] = src[k]
+
+
+@njit(parallel=True, error_model="numpy")
+def put(lin, value, dst):
+    """dst[lin[k]] = value in parallel."""
+    for k in prange(lin.shape[0]):
+        dst[lin[k]] = value
+
+
+@njit(parallel=True, error_model="numpy")
+def scatter_take(lin, idx, table, dst):
+    """dst[lin[k]] = table[idx[k]] in parallel (e.g. each texel's chart from its face)."""
+    for k in prange(lin.shape[0]):
+        dst[lin[k]] = table[idx[k]]
+
+
 for _fn in (_count, _fill, _clear, _claim, _lost, _compact, _normals, face_areas,
-            uv_areas, gutter_sources):
+            uv_areas, gutter_sources, fill, scatter, put, scatter_take):
     _cache_per_module(_fn)
 del _fn
 

@@ -105,6 +105,9 @@ class Fusion:
     g_ref: float
     timings: dict = field(default_factory=dict)   # seconds: depth maps, sampling and fusion
     view_groups: int = 1   # groups of views fused one after the other (memory)
+    # memory fusion no longer needs (the last group's view maps when they are not cached),
+    # already paged in: the caller may carve its texture images from it (addon.texturing)
+    spare: tuple = field(default=(), repr=False, compare=False)
 
 
 # --------------------------------------------------------------------------- per view maps
@@ -377,6 +380,7 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
     import time
 
     t_maps = t_kernel = 0.0
+    spare = ()
 
     if K and nv:
         # texel work arrays in visiting order (no copy if the surface is in it already)
@@ -456,6 +460,8 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                 t_kernel += time.perf_counter() - t
                 yield done, total
                 t = time.perf_counter()
+            if map_cache is None and grp is groups[-1]:
+                spare = (maps,)          # (the caller's images fit; the edge maps go)
             del maps, emap
         del xyz
     else:
@@ -478,4 +484,4 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
                   stats=stats, g_ref=g_ref,
                   timings={"visibility (depth maps)": t_maps,
                            "sampling and fusion": t_kernel},
-                  view_groups=len(groups) if K and nv else 1)
+                  view_groups=len(groups) if K and nv else 1, spare=spare)

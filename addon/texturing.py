@@ -137,6 +137,37 @@ def memory_for_texels(views, params, available: int | None = None) -> int | None
     return max(int(available) - int(maps), 0)
 
 
+def _texture_images(H, W, fills, spare=()):
+    """The (H, W) output images: float32 channels (CHANNELS, filled with ``fills``),
+    ``covered`` (bool, False) and ``chart`` (int32, -1). Carved from ``spare`` (arrays
+    whose memory fusion no longer needs, Fusion.spare) when they hold them all: that memory
+    is paged in already, while a fresh 4096² image's first touch took 0.1-1.7 s for the
+    seven channels on this machine. Otherwise new arrays, filled in parallel."""
+    from .atlas_raster import fill
+
+    specs = [(name, np.float32, fills[name]) for name in CHANNELS]
+    specs += [("covered", np.bool_, False), ("chart", np.int32, -1)]
+    pools = [np.ascontiguousarray(b).reshape(-1).view(np.uint8) for b in spare
+             if isinstance(b, np.ndarray) and b.flags.c_contiguous and b.flags.writeable]
+    out, used = {}, [0] * len(pools)
+    for name, dtype, _ in specs:
+        nbytes = H * W * np.dtype(dtype).itemsize
+        for i, pool in enumerate(pools):
+            at = -(-used[i] // 64) * 64          # 64-byte aligned, as numpy allocates
+            if at + nbytes <= pool.size:
+                out[name] = pool[at:at + nbytes].view(dtype).reshape(H, W)
+                used[i] = at + nbytes
+                break
+        else:
+            out = None
+            break
+    if out is None:
+        out = {name: np.empty((H, W), dtype) for name, dtype, _ in specs}
+    for name, dtype, value in specs:
+        fill(out[name].reshape(-1), dtype(value))
+    return {name: out[name] for name in CHANNELS}, out["covered"], out["chart"]
+
+
 def _trim_heap() -> None:
     """Hands freed heap memory back to the system (glibc's malloc_trim; nothing elsewhere).
     Between stages, glibc kept ~200 MB of freed medium-sized arrays here (numba's and
@@ -180,6 +211,7 @@ def _start_depth_maps(views, V, F, params):
 def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs):
     from .atlas import (gutter_fill, median_gsd, plan_tiles, rasterize,
                         tile_faces, unwrap)
+    from .atlas_raster import put, scatter, scatter_take
     from .projection import ViewStats, reference_gsd
     from .image_files import match_radiometric
     from .masks import apply_mask
@@ -306,13 +338,13 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs
         # linear texel indices: a 1-D scatter is twice as fast as a (rows, cols) one
         lin = surface.rows.astype(np.int64) * W + surface.cols
         if channels is None:
-            channels = {name: np.full((H, W), fills[name], np.float32) for name in CHANNELS}
-            covered = np.zeros((H, W), bool)
-            chart = np.full((H, W), -1, np.int32)
+            channels, covered, chart = _texture_images(H, W, fills, fusion.spare)
+        fusion.spare = ()
         for name in CHANNELS:
-            channels[name].reshape(-1)[lin] = getattr(fusion, name)
-        covered.reshape(-1)[lin] = True
-        chart.reshape(-1)[lin] = atlas.chart[surface.face]
+            scatter(lin, getattr(fusion, name), channels[name].reshape(-1))
+        put(lin, True, covered.reshape(-1))
+        scatter_take(lin, surface.face, atlas.chart.astype(np.int32, copy=False),
+                     chart.reshape(-1))
         del lin
         g_ref = fusion.g_ref
         if fusion.view_groups > 1 and opt.params.max_views and ti == 0:

@@ -244,3 +244,65 @@ def test_compiled_areas_are_numpy_bits():
     ref = 0.5 * np.abs((t[:, 1, 0] - t[:, 0, 0]) * (t[:, 2, 1] - t[:, 0, 1])
                        - (t[:, 2, 0] - t[:, 0, 0]) * (t[:, 1, 1] - t[:, 0, 1]))
     assert np.array_equal(uv_areas(uv, F).view(np.int64), ref.view(np.int64))
+
+
+def test_parallel_fill_and_scatters_match_numpy():
+    """fill / scatter / put / scatter_take (the texture images' assembly) = numpy's
+    assignments, for the dtypes the images use."""
+    from addon.atlas_raster import fill, put, scatter, scatter_take
+
+    rng = np.random.default_rng(3)
+    n = 50_000
+    lin = rng.permutation(2 * n)[:n].astype(np.int64)      # unique, scattered
+    for dtype, value in ((np.float32, np.nan), (np.bool_, False), (np.int32, -1)):
+        got = np.empty(2 * n, dtype)
+        fill(got, dtype(value))
+        assert np.array_equal(got, np.full(2 * n, value, dtype), equal_nan=True)
+    src = rng.normal(size=n).astype(np.float32)
+    ref = np.full(2 * n, np.nan, np.float32)
+    ref[lin] = src
+    got = np.full(2 * n, np.nan, np.float32)
+    scatter(lin, src, got)
+    assert np.array_equal(got.view(np.uint32), ref.view(np.uint32))
+    cov = np.zeros(2 * n, bool)
+    put(lin, True, cov)
+    assert cov.sum() == n and cov[lin].all()
+    face = rng.integers(0, 700, n)
+    table = rng.integers(-2, 5000, 700).astype(np.int32)
+    ref = np.full(2 * n, -1, np.int32)
+    ref[lin] = table[face]
+    got = np.full(2 * n, -1, np.int32)
+    scatter_take(lin, face, table, got)
+    assert np.array_equal(got, ref)
+
+
+def test_texture_images_from_spare_memory():
+    """addon.texturing._texture_images: carved from fusion's spare maps when they fit (no
+    image overlaps another, all inside the spare buffer), new arrays otherwise; the same
+    dtypes, shapes and fill values either way."""
+    from addon.texturing import CHANNELS, _texture_images
+
+    H, W = 48, 40
+    fills = {"T": np.nan, "n": 0.0, "std": np.nan, "best": -1.0, "angle": np.nan,
+             "gsd": np.nan, "distance": np.nan}
+    spare = np.full((H * W * 5, 2), 7.0, np.float32)        # as fusion's (P, 2) maps
+    a_ch, a_cov, a_chart = _texture_images(H, W, fills, (spare,))
+    b_ch, b_cov, b_chart = _texture_images(H, W, fills)
+    c_ch, c_cov, c_chart = _texture_images(H, W, fills, (spare[:H * W],))   # too small
+    arrays = list(a_ch.values()) + [a_cov, a_chart]
+    for x in arrays:
+        assert np.shares_memory(x, spare)
+    for i, x in enumerate(arrays):
+        for y in arrays[i + 1:]:
+            assert not np.shares_memory(x, y)
+    for x in list(c_ch.values()) + [c_cov, c_chart]:
+        assert not np.shares_memory(x, spare)
+    for ch, cov, chart in ((a_ch, a_cov, a_chart), (b_ch, b_cov, b_chart),
+                           (c_ch, c_cov, c_chart)):
+        assert list(ch) == list(CHANNELS)
+        for name in CHANNELS:
+            assert ch[name].shape == (H, W) and ch[name].dtype == np.float32
+            assert np.array_equal(ch[name], np.full((H, W), fills[name], np.float32),
+                                  equal_nan=True)
+        assert cov.dtype == np.bool_ and cov.shape == (H, W) and not cov.any()
+        assert chart.dtype == np.int32 and (chart == -1).all()
