@@ -17,7 +17,9 @@ Groups (``view_groups``) are consecutive views whose maps fit ``projection.MAP_B
 while the job does work that uses one core (reading images, the atlas, the texel raster):
 the survey's depth maps need only the mesh and the cameras. They run serial compiled code
 that releases the GIL and never enters numba's threading layer, so it is safe beside the
-caller's parallel kernels whatever layer numba uses. When fusion needs the maps, its thread
+caller's parallel kernels whatever layer numba uses, and claims views from an atomic
+counter, so the threads need the GIL only to start and end (while the job's thread runs
+xatlas or Embree's build, which hold it for seconds). When fusion needs the maps, its thread
 claims the views that are left too (``help``), then ``take`` hands over the group; views it
 cannot rasterise fusion does itself. The maps are the same bits either way.
 """
@@ -97,9 +99,10 @@ class MapPrefetch:
     moment it is made (see the module docstring): numba's thread count less one (the
     caller's thread is busy), at least one. ``key``: the fusion's cache key of that group.
     Only views whose lens can be rasterised (addon.zbuffer.can_rasterise) are done here;
-    the others are left to fusion (Embree rays). Views go in batches of PREFETCH_BATCH,
-    claimed by whichever thread is free; ``help`` lets the caller's thread claim them too
-    (dynamic: no thread waits for another's share)."""
+    the others are left to fusion (Embree rays). The threads claim views one at a time from
+    a shared atomic counter inside compiled code (addon.zbuffer.view_maps_claimed), so they
+    never need the GIL between views; ``help`` lets the caller's thread claim them too, in
+    steps of PREFETCH_BATCH views (dynamic: no thread waits for another's share)."""
 
     def __init__(self, views, V, F, params, workers: int | None = None):
         from numba import get_num_threads
@@ -112,15 +115,14 @@ class MapPrefetch:
         self._rel = float(params.depth_edge_rel)
         self._V, self._F = V, F
         self.group = GroupMaps(views, grp)
-        fast = [j for j, k in enumerate(grp) if can_rasterise(views[k].camera)]
-        self._batches = [fast[b:b + PREFETCH_BATCH]
-                         for b in range(0, len(fast), PREFETCH_BATCH)]
-        self._next = 0
+        self._fast = [j for j, k in enumerate(grp) if can_rasterise(views[k].camera)]
+        self._counter = np.zeros(1, np.int64)        # next view of _fast to claim
+        self._done = np.zeros(len(self._fast), np.uint8)
+        self._args = None                            # view_maps_claimed's, once prepared
         self._stop = False
         self._error: BaseException | None = None
         self._lock = threading.Lock()
         self._ready = threading.Event()        # zbuffer's caches are filled
-        self._fast = [views[grp[j]] for j in fast]
         n = max(1, get_num_threads() - 1) if workers is None else max(1, int(workers))
         self._threads = [threading.Thread(target=self._work, args=(w == 0,),
                                           name="thermal3d-depth-maps", daemon=True)
@@ -128,33 +130,46 @@ class MapPrefetch:
         for t in self._threads:
             t.start()
 
-    def _claim(self):
-        with self._lock:
-            if self._stop or self._error is not None or self._next >= len(self._batches):
-                return None
-            self._next += 1
-            return self._batches[self._next - 1]
+    def _prepare(self) -> None:
+        """Face clusters and pixel bins (zbuffer's caches), then the kernel's arguments."""
+        from .network import unique_cameras
+        from .zbuffer import _packed_bins, face_clusters, prepare
 
-    def _batch(self, js) -> None:
-        from .zbuffer import rasterised_depth_maps
+        fast = [self._views[self.group.grp[j]] for j in self._fast]
+        if not fast:
+            return
+        prepare(fast, self._V, self._F, serial=True)
+        Vs, Fs, cl_start, cc, cr, cn = face_clusters(self._V, self._F, True)
+        cams, view_bins = unique_cameras(fast)
+        packed = _packed_bins(cams)
+        self._args = (
+            Vs, Fs, cl_start, cc, cr, cn,
+            np.ascontiguousarray([v.R for v in fast], dtype=np.float64).reshape(-1, 3, 3),
+            np.ascontiguousarray([v.center for v in fast], dtype=np.float64).reshape(-1, 3),
+            np.array(view_bins, np.int64), *packed[1:], packed[0],
+            np.array([v.camera.width for v in fast], np.int64),
+            np.array([v.camera.height for v in fast], np.int64), self._rel,
+            self.group.maps, self.group.emap,
+            np.ascontiguousarray(self.group.off[self._fast], dtype=np.int64))
 
-        gv = [self._views[self.group.grp[j]] for j in js]
-        Ds = rasterised_depth_maps(gv, self._V, self._F, serial=True)
-        self.group.add_depths(js, Ds, self._rel, threads=1)
+    def _run(self, max_count: int) -> int:
+        """Claims and does up to max_count views on this thread (no GIL meanwhile)."""
+        from .zbuffer import view_maps_claimed
+
+        if self._args is None or self._stop or self._error is not None:
+            return 0
+        return int(view_maps_claimed(*self._args, self._counter, max_count, self._done,
+                                     np.zeros(len(self._fast), np.int64)))
 
     def _work(self, first: bool) -> None:
-        from .zbuffer import prepare
-
         try:
             if first:
                 try:
-                    if self._fast:    # face clusters and pixel bins (zbuffer's caches)
-                        prepare(self._fast, self._V, self._F, serial=True)
+                    self._prepare()
                 finally:
                     self._ready.set()
             self._ready.wait()
-            while (js := self._claim()) is not None:
-                self._batch(js)
+            self._run(len(self._fast))
         except BaseException as err:       # handed to the caller by take()
             self._error = err
 
@@ -164,14 +179,16 @@ class MapPrefetch:
             and F is self._F
 
     def help(self):
-        """Generator: claims batches on the calling thread until none is left, yielding
-        the number of views of each (progress; closing it stops claiming)."""
+        """Generator: claims views on the calling thread until none is left, yielding the
+        number done in each step of at most PREFETCH_BATCH (progress; closing it stops
+        claiming)."""
         self._ready.wait()
         if self._error is not None:
             raise self._error
-        while (js := self._claim()) is not None:
-            self._batch(js)
-            yield len(js)
+        while (n := self._run(PREFETCH_BATCH)) > 0:
+            yield n
+        if self._error is not None:
+            raise self._error
 
     def join(self) -> None:
         """Waits until the threads have no more work (nothing is stopped)."""
@@ -179,9 +196,13 @@ class MapPrefetch:
             t.join()
 
     def stop(self) -> None:
-        """Stops after the current batches and waits for them (the job failed or ended)."""
+        """Stops after the views being done now and waits for them (the job failed or
+        ended)."""
+        from .zbuffer import claim_all
+
         with self._lock:
             self._stop = True
+        claim_all(self._counter, len(self._fast) + 1)
         self.join()
 
     def take(self, key, V, F) -> GroupMaps | None:
@@ -191,6 +212,9 @@ class MapPrefetch:
         self.stop()
         same = self.matches(key, V, F)
         group, self.group = self.group, None
+        if group is not None:
+            group.done.update(self._fast[i] for i in np.flatnonzero(self._done))
+        self._args = None
         self._V = self._F = self._views = None
         if self._error is not None:
             raise self._error
@@ -203,5 +227,4 @@ class MapPrefetch:
     @property
     def finished(self) -> int:
         """Views whose depth maps are done (read while it runs: a progress figure)."""
-        group = self.group
-        return len(group.done) if group is not None else 0
+        return int(self._done.sum()) if self.group is not None else 0

@@ -20,6 +20,11 @@ use so that their reads are nearly a stream). A cluster whose bounding sphere is
 no pixel it may cover than what those pixels already hold is skipped (occlusion culling on
 tiles of 8 x 8 cells): the map stays exactly the same, and a building's far side costs
 almost nothing. Clusters facing the camera go first.
+
+``view_maps_claimed`` does a view's whole map work (depth map, depth edges, their exact
+squared Euclidean distances, packing) in compiled code without the GIL, views claimed from a
+counter shared by threads (an atomic fetch-add), so that background threads never wait for
+the interpreter while the job's thread runs GIL-holding libraries (xatlas, Embree's build).
 """
 
 from __future__ import annotations
@@ -30,6 +35,9 @@ import numpy as np
 from numba import njit, prange
 
 from .lens_table import PLANE, kind_of
+
+EDGE_CLIP = 65535   # = addon.fusion_kernel.EDGE_CLIP (squared edge distances, uint16)
+_FAR = np.int64(1) << 40    # "no edge in reach" in the squared distance transform
 
 Z_NEAR = 1e-9   # camera-frame z of the clipping plane (world units)
 
@@ -402,6 +410,138 @@ def edge_source(D, rel):
     return out
 
 
+def _fetch_add_intrinsic():
+    from numba import types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def fetch_add(typingctx, arr, val):
+        """Atomically arr[0] += val; returns the value before (sequentially consistent)."""
+        if not (isinstance(arr, types.Array) and arr.dtype == types.int64
+                and isinstance(val, types.Integer)):
+            return None
+        sig = types.int64(arr, types.int64)
+
+        def codegen(context, builder, sig, args):
+            aryty = sig.args[0]
+            ary = context.make_array(aryty)(context, builder, args[0])
+            ptr = cgutils.get_item_pointer(context, builder, aryty, ary,
+                                           [context.get_constant(types.intp, 0)])
+            return builder.atomic_rmw("add", ptr, args[1], "seq_cst")
+        return sig, codegen
+    return fetch_add
+
+
+fetch_add = _fetch_add_intrinsic()
+
+
+@njit(nogil=True, error_model="numpy")
+def claim_all(counter, n):
+    """Makes every later claim on ``counter`` fail (adds n atomically): stops the threads
+    of view_maps_claimed after the views they are on."""
+    fetch_add(counter, n)
+
+
+@njit(nogil=True, error_model="numpy")
+def sq_edge_distances(src, out, g, v, z, f):
+    """Exact squared Euclidean distance (px², int64) from every pixel of ``src`` (H, W)
+    uint8 to the nearest pixel that is 0 (edge_source: 0 at depth edges), into ``out``
+    (H, W) int64; _FAR or more where ``src`` has no 0. What cv2.distanceTransform(src,
+    DIST_L2, DIST_MASK_PRECISE) computes (Felzenszwalb & Huttenlocher's exact transform),
+    squared; tests hold the two equal. Work arrays: g (H, W) int64, v (W,) int64, z (W + 1,)
+    float64, f (W,) int64."""
+    H, W = src.shape
+    # columns: distance to the nearest 0 of the same column, by row sweeps (down, then up)
+    for j in range(W):
+        g[0, j] = 0 if src[0, j] == 0 else _FAR
+    for i in range(1, H):
+        for j in range(W):
+            g[i, j] = 0 if src[i, j] == 0 else min(g[i - 1, j] + 1, _FAR)
+    for i in range(H - 2, -1, -1):
+        for j in range(W):
+            g[i, j] = min(g[i, j], g[i + 1, j] + 1)
+    # rows: lower envelope of the parabolas (j - q)² + g[i, q]²
+    for i in range(H):
+        k = -1
+        for q in range(W):
+            gq = g[i, q]
+            if gq >= _FAR:
+                continue
+            fq = gq * gq + q * q
+            while k >= 0:
+                if (fq - f[k]) / (2.0 * (q - v[k])) <= z[k]:
+                    k -= 1
+                else:
+                    break
+            k += 1
+            v[k] = q
+            f[k] = fq
+            z[k] = -np.inf if k == 0 else (fq - f[k - 1]) / (2.0 * (q - v[k - 1]))
+        if k < 0:
+            for j in range(W):
+                out[i, j] = _FAR
+            continue
+        kk = 0
+        for j in range(W):
+            while kk < k and z[kk + 1] < j:
+                kk += 1
+            dq = j - v[kk]
+            out[i, j] = dq * dq + f[kk] - v[kk] * v[kk]
+
+
+@njit(nogil=True, error_model="numpy")
+def view_maps_claimed(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, grids,
+                      starts, orders, pixs, bin_start, widths, heights, rel, maps, emap,
+                      moff, counter, max_count, done, hidden):
+    """Claims views j (fetch_add on ``counter``, shared by the threads that call this) until
+    none is left or ``max_count`` were done here, and for each computes what depth_maps,
+    edge_distances and addon.fusion_kernel.pack_depth give, bit for bit: maps[moff[j] + p,
+    1] = the depth (float32 m), emap[moff[j] + p] = the squared depth-edge distance (px²,
+    uint16, clipped at EDGE_CLIP), p row-major in the view's widths[j] x heights[j]
+    pixels; then done[j] = 1. Returns how many views it did. No GIL, no threading layer."""
+    nv = view_R.shape[0]
+    nvert = V.shape[0]
+    P = np.empty((nvert, 3))
+    A = np.empty((nvert, 2))
+    npx_max = np.int64(bin_start[:, 2].max()) if bin_start.shape[0] else 0
+    Dl = np.empty(npx_max)
+    ncl = cl_r.shape[0]
+    ckey = np.empty(ncl)
+    cbox = np.empty((ncl, 4), np.int64)
+    Wm = max(widths.max(), 1) if nv else 1
+    Hm = max(heights.max(), 1) if nv else 1
+    D = np.empty(max(Wm * Hm, npx_max))
+    out = np.empty(Wm * Hm, np.int64)
+    g = np.empty(Wm * Hm, np.int64)
+    v = np.empty(Wm, np.int64)
+    z = np.empty(Wm + 1)
+    f = np.empty(Wm, np.int64)
+    n = 0
+    while n < max_count:
+        j = fetch_add(counter, 1)
+        if j >= nv:
+            break
+        W = widths[j]
+        H = heights[j]
+        D[:] = np.inf
+        hidden[j] = _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, view_R[j], view_C[j],
+                               view_bins[j], 0, grids, starts, orders, pixs, bin_start, D, P,
+                               A, Dl, ckey, cbox)
+        Dv = D[:W * H].reshape((H, W))
+        src = edge_source(Dv, rel)
+        o2 = out[:W * H].reshape((H, W))
+        sq_edge_distances(src, o2, g[:W * H].reshape((H, W)), v, z, f)
+        base = moff[j]
+        for p in range(W * H):
+            maps[base + p, 1] = D[p]
+            q = out[p]
+            emap[base + p] = EDGE_CLIP if q >= EDGE_CLIP else q
+        done[j] = 1
+        n += 1
+    return n
+
+
 def edge_distances(Ds, rel: float, threads: int | None = None) -> list[np.ndarray]:
     """addon.projection.edge_distance(depth_edges(D, rel)) of each depth map, the maps in
     ``threads`` parallel threads (default: numba's count; numba and OpenCV release the
@@ -602,7 +742,8 @@ def _cached():
     from .fusion_kernel import _cache_per_module
 
     for fn in (depth_maps, depth_maps_serial, _depth_range, _depth_map, edge_source, _spheres,
-               _spheres_serial, _sphere, _tile_max):
+               _spheres_serial, _sphere, _tile_max, claim_all, sq_edge_distances,
+               view_maps_claimed):
         _cache_per_module(fn)
 
 

@@ -83,20 +83,22 @@ def test_prefetched_maps_give_the_same_fusion(survey, monkeypatch, blend, share)
     caster = RayCaster(V, F)
     assert caster.vertices is V and caster.faces is F     # what the prefetch is keyed on
     plain = _fuse(surface, views, images, caster, params)
-    if share == "fusion's thread":     # the threads do nothing: fusion claims every view
-        monkeypatch.setattr(view_maps.MapPrefetch, "_work",
-                            lambda self, first: self._ready.set())
-    elif share == "none":    # stopped before its first batch
-        monkeypatch.setattr(view_maps.MapPrefetch, "_claim", lambda self: None)
-    elif share == "some":    # two batches, then it stops
-        real = view_maps.MapPrefetch._claim
-        calls = []
+    def idle(self, first):              # the threads prepare, then claim nothing
+        if first:
+            self._prepare()
+            self._ready.set()
 
-        def two(self):
-            calls.append(1)
-            return real(self) if len(calls) <= 2 else None
+    def some(self, first):              # two batches, then the threads end
+        idle(self, first)
+        if first:
+            self._run(2 * view_maps.PREFETCH_BATCH)
 
-        monkeypatch.setattr(view_maps.MapPrefetch, "_claim", two)
+    if share == "fusion's thread":     # fusion's thread claims every view
+        monkeypatch.setattr(view_maps.MapPrefetch, "_work", idle)
+    elif share == "none":    # nobody claims: fusion makes every map itself
+        monkeypatch.setattr(view_maps.MapPrefetch, "_run", lambda self, n: 0)
+    elif share == "some":    # fusion's thread claims the rest
+        monkeypatch.setattr(view_maps.MapPrefetch, "_work", some)
     pf = view_maps.MapPrefetch(views, V, F, params)
     want = {"all": len(views), "some": 2 * view_maps.PREFETCH_BATCH, "none": 0,
             "fusion's thread": 0}[share]
@@ -104,14 +106,14 @@ def test_prefetched_maps_give_the_same_fusion(survey, monkeypatch, blend, share)
     pf.join()
     assert pf.finished == want
     claimed = []
-    real_batch = view_maps.MapPrefetch._batch
-    monkeypatch.setattr(view_maps.MapPrefetch, "_batch",
-                        lambda self, js: claimed.append(js) or real_batch(self, js))
+    real_run = view_maps.MapPrefetch._run
+    monkeypatch.setattr(view_maps.MapPrefetch, "_run",
+                        lambda self, n: claimed.append(real_run(self, n)) or claimed[-1])
     _same(plain, _fuse(surface, views, images, caster, params, prefetch=pf))
     assert pf.group is None and not pf.alive     # the maps went to fusion
-    # what the threads left, fusion's thread claimed (unless the claims were cut short)
-    assert sum(map(len, claimed)) == (len(views) if share == "fusion's thread" else
-                                      len(views) - want if share == "all" else 0)
+    # what the threads left, fusion's thread claimed (none when nobody may claim)
+    assert sum(claimed) == (0 if share == "none" else len(views) - want)
+    assert all(0 <= n <= view_maps.PREFETCH_BATCH for n in claimed)
 
 
 def test_prefetch_for_another_mesh_is_not_used(survey):
@@ -132,7 +134,7 @@ def test_background_errors_reach_fusion(survey, monkeypatch):
     def broken(*args, **kwargs):
         raise MemoryError("no memory for the depth maps")
 
-    monkeypatch.setattr(zbuffer, "rasterised_depth_maps", broken)
+    monkeypatch.setattr(zbuffer, "prepare", broken)
     pf = view_maps.MapPrefetch(views, V, F, ProjectionParams())
     pf.join()
     with pytest.raises(MemoryError, match="depth maps"):
@@ -169,3 +171,44 @@ def test_failed_job_leaves_no_thread(survey, tmp_path):
     assert started and not started[0].alive
     assert not any(t.name == "thermal3d-depth-maps" and t.is_alive()
                    for t in threading.enumerate())
+
+
+def test_claimed_view_maps_are_the_fusion_path_bits(survey):
+    """zbuffer.view_maps_claimed (what the threads run) = rasterised_depth_maps +
+    edge_distances + pack_depth, bit for bit; two threads on one counter do every view once
+    (their counts add up) and leave the same maps."""
+    from addon.fusion_kernel import pack_depth
+
+    _, views, _, V, F, _ = survey
+    rel = ProjectionParams().depth_edge_rel
+    ref = view_maps.GroupMaps(views, range(len(views)))
+    Ds = zbuffer.rasterised_depth_maps(views, V, F, serial=True)
+    for j, (D, E) in enumerate(zip(Ds, zbuffer.edge_distances(Ds, rel, threads=1))):
+        pack_depth(ref.maps, ref.emap, int(ref.off[j]), np.ascontiguousarray(D),
+                   np.ascontiguousarray(E))
+    for n_threads in (1, 2):
+        pf = view_maps.MapPrefetch.__new__(view_maps.MapPrefetch)   # its arguments only
+        pf._views, pf._V, pf._F, pf._rel = views, V, F, rel
+        pf.group = view_maps.GroupMaps(views, range(len(views)))
+        pf.group.maps[:] = np.nan
+        pf._fast = list(range(len(views)))
+        pf._prepare()
+        counter = np.zeros(1, np.int64)
+        done = np.zeros(len(views), np.uint8)
+        counts = []
+
+        def run():
+            counts.append(zbuffer.view_maps_claimed(*pf._args, counter, len(views), done,
+                                                    np.zeros(len(views), np.int64)))
+
+        threads = [threading.Thread(target=run) for _ in range(n_threads)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert sum(counts) == len(views) and done.all()
+        np.testing.assert_array_equal(pf.group.maps[:, 1].view(np.uint32),
+                                      ref.maps[:, 1].view(np.uint32))
+        np.testing.assert_array_equal(pf.group.emap, ref.emap)
+        assert np.isfinite(pf.group.maps[:, 1]).mean() > 0.2
+        assert (ref.emap < zbuffer.EDGE_CLIP).mean() > 0.2   # edges were found

@@ -111,3 +111,43 @@ def test_occlusion_culling_gives_the_same_maps(tmp_path, monkeypatch, cluster, m
     for a, b in zip(whole, culled):
         assert np.isfinite(a).mean() > 0.2
         np.testing.assert_array_equal(a, b)
+
+
+def _sq_cv2(src):
+    """cv2's exact Euclidean distances to the 0 pixels, squared and clipped as the edge map
+    holds them (addon.fusion_kernel.pack_depth)."""
+    import cv2
+
+    if src.all():
+        return np.full(src.shape, zbuffer.EDGE_CLIP, np.int64)
+    e = cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
+    q = e * e
+    return np.where(q < zbuffer.EDGE_CLIP, np.rint(q), zbuffer.EDGE_CLIP).astype(np.int64)
+
+
+def _sq_numba(src):
+    H, W = src.shape
+    out = np.empty((H, W), np.int64)
+    zbuffer.sq_edge_distances(src, out, np.empty((H, W), np.int64), np.empty(W, np.int64),
+                              np.empty(W + 1), np.empty(W, np.int64))
+    return np.minimum(out, zbuffer.EDGE_CLIP)
+
+
+def test_squared_edge_distances_are_cv2s_exact_transform():
+    """sq_edge_distances (the background threads' edge maps) = cv2's DIST_MASK_PRECISE
+    transform squared, on sparse, dense, single-pixel, empty-row and edge-free images and
+    with distances past the uint16 clip."""
+    rng = np.random.default_rng(11)
+    cases = [np.full((7, 9), 255, np.uint8), np.zeros((5, 4), np.uint8)]
+    one = np.full((300, 420), 255, np.uint8)
+    one[3, 417] = 0                                      # far corners reach > 256 px
+    cases.append(one)
+    rows = np.full((40, 30), 255, np.uint8)
+    rows[:, 7] = 0                                       # every row but by a column only
+    cases.append(rows)
+    for _ in range(200):
+        h, w = rng.integers(1, 50, 2)
+        p = rng.choice([0.002, 0.02, 0.2, 0.6, 0.95])
+        cases.append(np.where(rng.random((h, w)) < p, 0, 255).astype(np.uint8))
+    for src in cases:
+        np.testing.assert_array_equal(_sq_numba(src), _sq_cv2(src), err_msg=str(src.shape))
