@@ -148,7 +148,7 @@ def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl,
             e0 = s * ((bx - ax) * (py - ay) - (by - ay) * (px - ax))
             e1 = s * ((cx - bx) * (py - by) - (cy - by) * (px - bx))
             e2 = s * ((ax - cx) * (py - cy) - (ay - cy) * (px - cx))
-            if e0 < 0.0 or e1 < 0.0 or e2 < 0.0:
+            if (e0 < 0.0) | (e1 < 0.0) | (e2 < 0.0):     # one branch, not three
                 continue
             if lazy:
                 nx_, ny_, nz_, dc = _plane(P, ia, ib, ic)
