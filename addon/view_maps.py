@@ -94,6 +94,26 @@ class GroupMaps:
         return self.va, self.off, self.maps, self.emap
 
 
+BACKGROUND_NICE = 19     # the threads' nice value (Linux): they yield to the job's threads
+
+
+def _lower_priority() -> None:
+    """Gives the calling thread the lowest scheduling priority where the system allows it
+    per thread (Linux: nice applies to a thread id). The job's own parallel kernels then
+    keep the cores when they need them (a parallel region waits for its slowest thread, and
+    a third runnable thread on two cores made the texel rasteriser take 2-4 instead of
+    1.7 s); the background work fills what they leave idle."""
+    import os
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), BACKGROUND_NICE)
+    except (AttributeError, OSError):
+        pass
+
+
 class MapPrefetch:
     """Depth and edge maps of the first view group, computed on daemon threads from the
     moment it is made (see the module docstring): numba's thread count less one (the
@@ -162,6 +182,7 @@ class MapPrefetch:
                                      np.zeros(len(self._fast), np.int64)))
 
     def _work(self, first: bool) -> None:
+        _lower_priority()
         try:
             if first:
                 try:

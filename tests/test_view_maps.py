@@ -5,6 +5,7 @@ the thread's errors reach the caller, and a job that fails leaves no thread runn
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
 
@@ -212,3 +213,24 @@ def test_claimed_view_maps_are_the_fusion_path_bits(survey):
         np.testing.assert_array_equal(pf.group.emap, ref.emap)
         assert np.isfinite(pf.group.maps[:, 1]).mean() > 0.2
         assert (ref.emap < zbuffer.EDGE_CLIP).mean() > 0.2   # edges were found
+
+
+def test_background_threads_run_at_low_priority(survey, monkeypatch):
+    """The prefetch threads lower their own priority (nice, on Linux: per thread), not the
+    caller's; elsewhere they leave it."""
+    _, views, _, V, F, _ = survey
+    seen = []
+    real = view_maps.MapPrefetch._prepare
+
+    def spy(self):
+        seen.append(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
+        real(self)
+
+    monkeypatch.setattr(view_maps.MapPrefetch, "_prepare", spy)
+    before = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    pf = view_maps.MapPrefetch(views, V, F, ProjectionParams())
+    pf.join()
+    linux = sys.platform.startswith("linux")
+    assert seen == [max(before, view_maps.BACKGROUND_NICE) if linux else before]
+    assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == before
+    assert pf.finished == len(views)
