@@ -318,6 +318,8 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs
     surface = fusion = None
     for ti, faces in enumerate(tiles):
         t = time.perf_counter()
+        if prefetch is not None and ti == 0:
+            prefetch.yield_cores()         # the rasteriser and fusion run in parallel
         surface = rasterize(atlas, faces=faces)
         # in the order fusion visits the texels: its work arrays are then streams, and no
         # copy of the positions is made

@@ -94,14 +94,15 @@ class GroupMaps:
         return self.va, self.off, self.maps, self.emap
 
 
-BACKGROUND_NICE = 19     # the threads' nice value (Linux): they yield to the job's threads
+BACKGROUND_NICE = 19     # the threads' nice value (Linux) once they yield to the job's
 
 
-def _lower_priority() -> None:
-    """Gives the calling thread the lowest scheduling priority where the system allows it
-    per thread (Linux: nice applies to a thread id). The job's own parallel kernels then
-    keep the cores when they need them (a parallel region waits for its slowest thread, and
-    a third runnable thread on two cores made the texel rasteriser take 2-4 instead of
+def _lower_priority(tid=None) -> None:
+    """Gives thread ``tid`` (native id; default the calling thread) the lowest scheduling
+    priority where the system allows it per thread (Linux: nice applies to a thread id;
+    it cannot be raised again without privileges). The job's own parallel kernels then keep
+    the cores when they need them (a parallel region waits for its slowest thread, and a
+    third runnable thread on two cores made the texel rasteriser take 2-4 instead of
     1.7 s); the background work fills what they leave idle."""
     import os
     import sys
@@ -109,7 +110,8 @@ def _lower_priority() -> None:
     if not sys.platform.startswith("linux"):
         return
     try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), BACKGROUND_NICE)
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id() if tid is None else tid,
+                       BACKGROUND_NICE)
     except (AttributeError, OSError):
         pass
 
@@ -182,7 +184,6 @@ class MapPrefetch:
                                      np.zeros(len(self._fast), np.int64)))
 
     def _work(self, first: bool) -> None:
-        _lower_priority()
         try:
             if first:
                 try:
@@ -215,6 +216,15 @@ class MapPrefetch:
         """Waits until the threads have no more work (nothing is stopped)."""
         for t in self._threads:
             t.join()
+
+    def yield_cores(self) -> None:
+        """Lowers the threads' priority for good (see _lower_priority): the job calls it
+        before its own parallel stages (texel rasterisation, fusion). Until then the threads
+        share the cores equally with the job's mostly single-threaded stages (reading,
+        xatlas): alternating runs were ~0.3 s faster so than at low priority throughout."""
+        for t in self._threads:
+            if t.native_id is not None and t.is_alive():
+                _lower_priority(t.native_id)
 
     def stop(self) -> None:
         """Stops after the views being done now and waits for them (the job failed or

@@ -215,22 +215,31 @@ def test_claimed_view_maps_are_the_fusion_path_bits(survey):
         assert (ref.emap < zbuffer.EDGE_CLIP).mean() > 0.2   # edges were found
 
 
-def test_background_threads_run_at_low_priority(survey, monkeypatch):
-    """The prefetch threads lower their own priority (nice, on Linux: per thread), not the
-    caller's; elsewhere they leave it."""
+def test_background_threads_yield_the_cores_when_told(survey, monkeypatch):
+    """The prefetch threads keep the caller's priority until yield_cores, then run at
+    BACKGROUND_NICE (Linux, per thread); the caller's own priority never changes."""
     _, views, _, V, F, _ = survey
     seen = []
+    go = threading.Event()
     real = view_maps.MapPrefetch._prepare
 
     def spy(self):
+        seen.append(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
+        assert go.wait(60)
         seen.append(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
         real(self)
 
     monkeypatch.setattr(view_maps.MapPrefetch, "_prepare", spy)
     before = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
     pf = view_maps.MapPrefetch(views, V, F, ProjectionParams())
+    t = time.monotonic()
+    while not seen:
+        assert time.monotonic() - t < 60
+        time.sleep(0.01)
+    pf.yield_cores()
+    go.set()
     pf.join()
     linux = sys.platform.startswith("linux")
-    assert seen == [max(before, view_maps.BACKGROUND_NICE) if linux else before]
+    assert seen == [before, max(before, view_maps.BACKGROUND_NICE) if linux else before]
     assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == before
     assert pf.finished == len(views)
