@@ -74,10 +74,11 @@ def _require_openexr():
 
 @contextlib.contextmanager
 def _threads(exr):
-    """OpenEXR's global thread pool sized to this machine's cores while a file is written or
-    read, then restored. The pool is empty by default (0 threads), so the bindings compress
-    and decompress on the calling thread: a 4096² file of 9 channels took 4.5 s to write
-    with ZIP here, 2.4 s with 2 threads. The bytes written do not depend on the count."""
+    """OpenEXR's global thread pool sized to this machine's cores plus one while a file is
+    written or read, then restored. The pool is empty by default (0 threads), so the
+    bindings compress and decompress on the calling thread: a 4096² file of 9 channels took
+    4.5 s to write with ZIP here, 2.3 s with 2 threads and 2.1 s with 3 (the calling thread
+    mostly feeds and waits). The bytes written do not depend on the count."""
     get = getattr(exr, "global_thread_count", None)
     put = getattr(exr, "set_global_thread_count", None)
     if get is None or put is None:          # older bindings: nothing to size
@@ -88,7 +89,7 @@ def _threads(exr):
         n = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):        # not Linux
         n = os.cpu_count() or 1
-    put(max(n, old))
+    put(max(n + 1, old))
     try:
         yield
     finally:
