@@ -648,7 +648,7 @@ def gutter_fill(image: np.ndarray, covered: np.ndarray, chart_id: np.ndarray | N
     any chart. The ids of covered texels give their charts. An owned texel with no covered
     texel of its chart within ``iterations`` keeps its value.
     """
-    from .atlas_raster import gutter_sources
+    from .atlas_raster import gutter_apply, gutter_sources
 
     img = np.asarray(image)
     covered = np.ascontiguousarray(covered, dtype=bool)
@@ -656,9 +656,8 @@ def gutter_fill(image: np.ndarray, covered: np.ndarray, chart_id: np.ndarray | N
     if img.shape[:2] != (H, W):
         raise ValueError(f"image {img.shape} and covered {covered.shape} differ in size")
     r = 3 if iterations is None else int(iterations)
-    out = img.copy()
     if r <= 0 or not covered.any() or covered.all():
-        return out
+        return img.copy()
     if chart_id is None:
         cid = np.full((1, 1), -1, np.int32)
     else:
@@ -670,10 +669,10 @@ def gutter_fill(image: np.ndarray, covered: np.ndarray, chart_id: np.ndarray | N
         cid = np.ascontiguousarray(cid)
     src = np.empty((H, W), np.int32)
     gutter_sources(covered, cid, chart_id is not None, r, src)
-    at = np.flatnonzero(src.reshape(-1) >= 0)
-    flat_out = out.reshape(H * W, -1)
-    flat_out[at] = img.reshape(H * W, -1)[src.reshape(-1)[at]]
-    return out
+    flat = np.ascontiguousarray(img).reshape(H * W, -1)
+    out = np.empty_like(flat)
+    gutter_apply(src.reshape(-1), flat, out)
+    return out.reshape(img.shape)
 
 
 # ==================================================================================== memory

@@ -14,6 +14,9 @@ the output, the second writes the texels of blocks of faces of about equal texel
 parallel. A texel claimed by several faces (overlapping UVs) is kept for the last of them in
 texel order, as the numpy code's ``owner[lin] = order`` does; the per-texel owner image also
 tells which texels are taken when small faces get their extra texel.
+
+Also the parallel helpers that assemble the texture images from per-texel results (fill,
+scatter, put, scatter_take, gutter_apply, viewer_channels).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from numba import njit, prange
 from .fusion_kernel import _cache_per_module
 
 __all__ = ["rasterize_fast", "face_areas", "uv_areas", "gutter_sources", "fill", "scatter",
-           "put", "scatter_take"]
+           "put", "scatter_take", "gutter_apply", "viewer_channels"]
 
 _SUB_BITS = 10            # = addon.atlas._SUB_BITS (fixed point: 1/1024 texel)
 _SUB = 1 << _SUB_BITS
@@ -346,6 +349,31 @@ def scatter(lin, src, dst):
 
 
 @njit(parallel=True, error_model="numpy")
+def gutter_apply(src, img, out):
+    """out[i] = img[src[i]] where src[i] >= 0, else img[i], for (N, C) arrays (rows =
+    texels, row-major) in parallel: addon.atlas.gutter_fill's copy (values are copied,
+    not converted: NaN payloads are kept)."""
+    for i in prange(src.shape[0]):
+        j = np.int64(src[i]) if src[i] >= 0 else np.int64(i)
+        for c in range(img.shape[1]):
+            out[i, c] = img[j, c]
+
+
+@njit(parallel=True, error_model="numpy")
+def viewer_channels(T, no_data, Y, A):
+    """Y[i] = T[i] where T[i] is finite, else no_data; A[i] = 1.0 there, else 0.0 (the
+    viewer channels of temperature.exr, addon.texturing), in parallel."""
+    for i in prange(T.shape[0]):
+        t = T[i]
+        if math.isfinite(t):
+            Y[i] = t
+            A[i] = 1.0
+        else:
+            Y[i] = no_data
+            A[i] = 0.0
+
+
+@njit(parallel=True, error_model="numpy")
 def put(lin, value, dst):
     """dst[lin[k]] = value in parallel."""
     for k in prange(lin.shape[0]):
@@ -360,7 +388,8 @@ def scatter_take(lin, idx, table, dst):
 
 
 for _fn in (_count, _fill, _clear, _claim, _lost, _compact, _normals, face_areas,
-            uv_areas, gutter_sources, fill, scatter, put, scatter_take):
+            uv_areas, gutter_sources, fill, scatter, put, scatter_take, gutter_apply,
+            viewer_channels):
     _cache_per_module(_fn)
 del _fn
 

@@ -211,7 +211,7 @@ def _start_depth_maps(views, V, F, params):
 def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs):
     from .atlas import (gutter_fill, median_gsd, plan_tiles, rasterize,
                         tile_faces, unwrap)
-    from .atlas_raster import put, scatter, scatter_take
+    from .atlas_raster import put, scatter, scatter_take, viewer_channels
     from .projection import ViewStats, reference_gsd
     from .image_files import match_radiometric
     from .masks import apply_mask
@@ -383,11 +383,11 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs
     del chart
     # Y, A: what image viewers (Blender, OpenCV) read as a grey image with alpha: T where it
     # is known (A = 1), NO_DATA_Y with A = 0 elsewhere, so that shaders never meet NaN
-    known = np.isfinite(channels["T"])
-    channels["Y"] = np.where(known, channels["T"], np.float32(NO_DATA_Y)).astype(np.float32,
-                                                                              copy=False)
-    channels["A"] = known.astype(np.float32)
-    del known
+    T = np.ascontiguousarray(channels["T"], dtype=np.float32)
+    Y, A = np.empty_like(T), np.empty_like(T)
+    viewer_channels(T.reshape(-1), np.float32(NO_DATA_Y), Y.reshape(-1), A.reshape(-1))
+    channels["Y"], channels["A"] = Y, A
+    del T, Y, A
     timings["gutter"] = time.perf_counter() - t
 
     report = {

@@ -306,3 +306,31 @@ def test_texture_images_from_spare_memory():
                                   equal_nan=True)
         assert cov.dtype == np.bool_ and cov.shape == (H, W) and not cov.any()
         assert chart.dtype == np.int32 and (chart == -1).all()
+
+
+def test_viewer_channels_and_gutter_copy_match_numpy():
+    """viewer_channels = numpy's where / isfinite (inf and NaN are no data); gutter_apply
+    copies values bit for bit (NaN payloads too), from the source texel or in place."""
+    from addon.atlas_raster import gutter_apply, viewer_channels
+
+    rng = np.random.default_rng(5)
+    T = rng.normal(20, 5, 10_000).astype(np.float32)
+    T[rng.random(T.size) < 0.3] = np.nan
+    T[:4] = [np.inf, -np.inf, np.uint32(0x7FC00123).view(np.float32), -0.0]
+    Y, A = np.empty_like(T), np.empty_like(T)
+    viewer_channels(T, np.float32(-273.15), Y, A)
+    known = np.isfinite(T)
+    assert np.array_equal(Y.view(np.uint32),
+                          np.where(known, T, np.float32(-273.15)).view(np.uint32))
+    assert np.array_equal(A, known.astype(np.float32))
+    img = rng.normal(size=(T.size, 3)).astype(np.float32)
+    img[7, 1] = np.uint32(0xFFC00F00).view(np.float32)
+    src = np.where(rng.random(T.size) < 0.4, rng.integers(0, T.size, T.size), -1)
+    src[3] = 7
+    src = src.astype(np.int32)
+    out = np.empty_like(img)
+    gutter_apply(src, img, out)
+    ref = img.copy()
+    at = src >= 0
+    ref[at] = img[src[at]]
+    assert np.array_equal(out.view(np.uint32), ref.view(np.uint32))
