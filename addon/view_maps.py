@@ -143,7 +143,6 @@ class MapPrefetch:
         self._args = None                            # view_maps_claimed's, once prepared
         self._stop = False
         self._error: BaseException | None = None
-        self._lock = threading.Lock()
         self._ready = threading.Event()        # zbuffer's caches are filled
         n = max(1, get_num_threads() - 1) if workers is None else max(1, int(workers))
         self._threads = [threading.Thread(target=self._work, args=(w == 0,),
@@ -154,21 +153,15 @@ class MapPrefetch:
 
     def _prepare(self) -> None:
         """Face clusters and pixel bins (zbuffer's caches), then the kernel's arguments."""
-        from .network import unique_cameras
-        from .zbuffer import _packed_bins, face_clusters, prepare
+        from .zbuffer import kernel_views, prepare
 
         fast = [self._views[self.group.grp[j]] for j in self._fast]
         if not fast:
             return
         prepare(fast, self._V, self._F, serial=True)
-        Vs, Fs, cl_start, cc, cr, cn = face_clusters(self._V, self._F, True)
-        cams, view_bins = unique_cameras(fast)
-        packed = _packed_bins(cams)
+        mesh, R, C, view_bins, packed = kernel_views(fast, self._V, self._F, True)
         self._args = (
-            Vs, Fs, cl_start, cc, cr, cn,
-            np.ascontiguousarray([v.R for v in fast], dtype=np.float64).reshape(-1, 3, 3),
-            np.ascontiguousarray([v.center for v in fast], dtype=np.float64).reshape(-1, 3),
-            np.array(view_bins, np.int64), *packed[1:], packed[0],
+            *mesh, R, C, view_bins, *packed[1:], packed[0],
             np.array([v.camera.width for v in fast], np.int64),
             np.array([v.camera.height for v in fast], np.int64), self._rel,
             self.group.maps, self.group.emap,
@@ -231,8 +224,7 @@ class MapPrefetch:
         ended)."""
         from .zbuffer import claim_all
 
-        with self._lock:
-            self._stop = True
+        self._stop = True
         claim_all(self._counter, len(self._fast) + 1)
         self.join()
 

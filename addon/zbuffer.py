@@ -191,18 +191,25 @@ def depth_maps_serial(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bin
                  grids, starts, orders, pixs, bin_start, D, hidden, 0, view_R.shape[0])
 
 
+@njit(inline="always", error_model="numpy")
+def _raster_work(V, cl_r, bin_start):
+    """_depth_map's work arrays, allocated once for many views (first touches of fresh
+    memory are slow): camera-frame vertices P, their normalised coordinates A (z > Z_NEAR
+    only), the cell-ordered depth buffer Dl (the largest camera's pixels), each cluster's
+    nearest possible hit ckey and tile box cbox."""
+    nvert = V.shape[0]
+    ncl = cl_r.shape[0]
+    return (np.empty((nvert, 3)), np.empty((nvert, 2)),
+            np.empty(np.int64(bin_start[:, 2].max()) if bin_start.shape[0] else 0),
+            np.empty(ncl), np.empty((ncl, 4), np.int64))
+
+
 @njit(nogil=True, error_model="numpy")
 def _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_off, grids,
                  starts, orders, pixs, bin_start, D, hidden, k0, k1):
     """Views k0 <= k < k1 of depth_maps, one after the other; their work arrays are
     allocated once (first touches of fresh memory are slow), not per view."""
-    nvert = V.shape[0]
-    P = np.empty((nvert, 3))
-    A = np.empty((nvert, 2))          # normalised coordinates (z > Z_NEAR only)
-    Dl = np.empty(np.int64(bin_start[:, 2].max()) if bin_start.shape[0] else 0)
-    ncl = cl_r.shape[0]
-    ckey = np.empty(ncl)      # nearest possible hit of each cluster
-    cbox = np.empty((ncl, 4), np.int64)
+    P, A, Dl, ckey, cbox = _raster_work(V, cl_r, bin_start)
     for k in range(k0, k1):
         hidden[k] = _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, view_R[k], view_C[k],
                                view_bins[k], pix_off[k], grids, starts, orders, pixs,
@@ -501,14 +508,8 @@ def view_maps_claimed(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bin
     uint16, clipped at EDGE_CLIP), p row-major in the view's widths[j] x heights[j]
     pixels; then done[j] = 1. Returns how many views it did. No GIL, no threading layer."""
     nv = view_R.shape[0]
-    nvert = V.shape[0]
-    P = np.empty((nvert, 3))
-    A = np.empty((nvert, 2))
-    npx_max = np.int64(bin_start[:, 2].max()) if bin_start.shape[0] else 0
-    Dl = np.empty(npx_max)
-    ncl = cl_r.shape[0]
-    ckey = np.empty(ncl)
-    cbox = np.empty((ncl, 4), np.int64)
+    P, A, Dl, ckey, cbox = _raster_work(V, cl_r, bin_start)
+    npx_max = Dl.shape[0]
     Wm = max(widths.max(), 1) if nv else 1
     Hm = max(heights.max(), 1) if nv else 1
     D = np.empty(max(Wm * Hm, npx_max))
@@ -694,6 +695,20 @@ def face_clusters(V, F, serial: bool = False):
     return val
 
 
+def kernel_views(views, V, F, serial: bool = False):
+    """What the depth-map kernels take for these views of mesh (V, F): the face clusters
+    (Vs, Fs, cl_start, centres, radii, normal sums: face_clusters), the views' rotations
+    (n, 3, 3) and centres (n, 3), each view's camera-bin index, and the cameras' packed bins
+    (bin_start, grids, starts, orders, pixs)."""
+    from .network import unique_cameras
+
+    cams, view_bins = unique_cameras(views)
+    return (face_clusters(V, F, serial),
+            np.ascontiguousarray([v.R for v in views], dtype=np.float64).reshape(-1, 3, 3),
+            np.ascontiguousarray([v.center for v in views], dtype=np.float64).reshape(-1, 3),
+            np.array(view_bins, np.int64), _packed_bins(cams))
+
+
 def rasterised_depth_maps(views, V, F, stats: dict | None = None,
                           serial: bool = False) -> list[np.ndarray]:
     """(H, W) float64 depth maps of views (all rasterisable), computed in parallel.
@@ -703,25 +718,17 @@ def rasterised_depth_maps(views, V, F, stats: dict | None = None,
     (see ``prepare``)."""
     from numba import get_num_threads
 
-    from .network import unique_cameras
-
-    cams, view_bins = unique_cameras(views)
-    packed = _packed_bins(cams)
-    bin_start = packed[0]
+    mesh, R, C, view_bins, packed = kernel_views(views, V, F, serial)
     sizes = [v.camera.width * v.camera.height for v in views]
     off = np.zeros(len(views), np.int64)
     off[1:] = np.cumsum(sizes)[:-1]
     D = np.full(int(sum(sizes)), np.inf)
     hidden = np.zeros(len(views), np.int64)
-    Vs, Fs, cl_start, cc, cr, cn = face_clusters(V, F, serial)
     kernel = depth_maps_serial if serial else depth_maps
-    kernel(Vs, Fs, cl_start, cc, cr, cn,
-           np.ascontiguousarray([v.R for v in views], dtype=np.float64).reshape(-1, 3, 3),
-           np.ascontiguousarray([v.center for v in views], dtype=np.float64).reshape(-1, 3),
-           np.array(view_bins, np.int64), off, *packed[1:], bin_start, D,
+    kernel(*mesh, R, C, view_bins, off, *packed[1:], packed[0], D,
            1 if serial else get_num_threads(), hidden)
     if stats is not None:
-        stats["clusters"] = len(cr)
+        stats["clusters"] = len(mesh[4])
         stats["hidden"] = hidden
     return [D[o:o + n].reshape(v.camera.height, v.camera.width)
             for o, n, v in zip(off, sizes, views)]
