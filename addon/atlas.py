@@ -49,6 +49,7 @@ from .errors import SurveyError
 __all__ = [
     "Atlas", "TexelSurface", "unwrap", "rasterize", "gutter_fill", "chart_map",
     "estimate_bytes", "check_memory", "available_memory", "median_gsd", "gsd_pixels",
+    "gsd_pixel_indices",
 ]
 
 DIRECT_FILL = 0.62        # share of a fixed-size texture the mesh area fills, first try,
@@ -804,43 +805,62 @@ def check_memory(width: int, height: int, available: int | None = None, *,
 
 # ======================================================================================= GSD
 
-def gsd_pixels(camera, samples: int) -> np.ndarray:
-    """The pixel grid used by median_gsd: n x n pixel positions (n = ceil(sqrt(samples)))
-    at the centres of an n x n partition of the image, (n², 2) float64."""
+def gsd_pixel_indices(camera, samples: int) -> np.ndarray:
+    """The pixels median_gsd samples, as row-major indices (row * W + col): an n x n grid
+    (n = ceil(sqrt(samples))), the pixels that contain the centres of an n x n partition of
+    the image, (n²,) int64."""
     n = max(1, int(math.ceil(math.sqrt(samples))))
-    xs = (np.arange(n) + 0.5) / n * camera.width
-    ys = (np.arange(n) + 0.5) / n * camera.height
-    gx, gy = np.meshgrid(xs, ys)
-    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+    cols = np.minimum(np.floor((np.arange(n) + 0.5) / n * camera.width), camera.width - 1)
+    rows = np.minimum(np.floor((np.arange(n) + 0.5) / n * camera.height), camera.height - 1)
+    return (rows.astype(np.int64)[:, None] * camera.width
+            + cols.astype(np.int64)[None, :]).ravel()
+
+
+def gsd_pixels(camera, samples: int) -> np.ndarray:
+    """The centres (col + 0.5, row + 0.5) of gsd_pixel_indices' pixels, (n², 2) float64."""
+    q = gsd_pixel_indices(camera, samples)
+    return np.stack([q % camera.width + 0.5, q // camera.width + 0.5], axis=1).astype(
+        np.float64)
 
 
 def median_gsd(network, V, F, samples_per_view: int = 64, caster=None) -> tuple[float, dict]:
     """Line-of-sight ground sampling distance of the survey, metres per pixel.
 
-    Per view: rays through a grid of pixels (``gsd_pixels``) are cast against the mesh
-    (``addon.raycast.RayCaster``); gsd = distance to the first hit / fx (pixels); the view's
+    Per view: the distance from the camera centre along the rays of a grid of pixel centres
+    (``gsd_pixels``) to the first surface; gsd = that distance / fx (pixels); the view's
     value is the median over its hits. The result is the median over the views that hit the
-    mesh. Returns (median, {"per_view": {view.key: gsd}, "views_hitting_mesh": n}); views that
+    mesh. Where every view's lens can be rasterised the distances are the rasterised depth
+    maps' at those pixels (addon.zbuffer.sample_depths: no ray-casting scene to build),
+    else rays are cast (``caster``, an addon.raycast.RayCaster of (V, F), or a new one).
+    Returns (median, {"per_view": {view.key: gsd}, "views_hitting_mesh": n}); views that
     see no part of the mesh are left out of ``per_view``. SurveyError when no view does.
     """
     from .raycast import RayCaster
+    from .zbuffer import can_rasterise, sample_depths
 
     if caster is None:
         V, F, _ = _check_mesh(V, F)
-        caster = RayCaster(V, F)
+    views = list(network.views)
+    if views and all(can_rasterise(v.camera) for v in views):
+        dists = sample_depths(views, np.ascontiguousarray(V, dtype=np.float64),
+                              np.ascontiguousarray(F, dtype=np.int64),
+                              lambda cam: gsd_pixel_indices(cam, samples_per_view),
+                              serial=True)
+    else:
+        caster = caster if caster is not None else RayCaster(V, F)
+        dists = []
+        for view in views:
+            o, d = view.rays(gsd_pixels(view.camera, samples_per_view))
+            ok = np.all(np.isfinite(d), axis=1)
+            t = np.full(len(d), np.inf)
+            if ok.any():
+                t[ok] = caster.intersect(o[ok], d[ok])[0]
+            dists.append(t)
     per_view = {}
-    for view in network.views:
-        cam = view.camera
-        px = gsd_pixels(cam, samples_per_view)
-        o, d = view.rays(px)
-        ok = np.all(np.isfinite(d), axis=1)
-        if not ok.any():
-            continue
-        tt = caster.intersect(o[ok], d[ok])[0]
+    for view, tt in zip(views, dists):
         tt = tt[np.isfinite(tt)]
-        if len(tt) == 0:
-            continue
-        per_view[view.key] = float(np.median(tt)) / float(cam.fx)
+        if len(tt):
+            per_view[view.key] = float(np.median(tt)) / float(view.camera.fx)
     if not per_view:
         raise SurveyError(
             f"no overlap between cameras and mesh: none of the {len(network.views)} views "

@@ -15,7 +15,11 @@ CHUNK = 1 << 20
 
 
 class RayCaster:
-    """A static scene of one triangle mesh (vertices (N,3) float, faces (M,3) int)."""
+    """A static scene of one triangle mesh (vertices (N,3) float, faces (M,3) int).
+
+    Embree's scene (its BVH) is built at the first query, not here: jobs whose depth maps
+    are all rasterised (addon.zbuffer) never need it, and building it for a 1 M-triangle
+    mesh takes ~1.3 s (embreex copies the mesh element by element)."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
         V = np.asarray(vertices, dtype=np.float64)
@@ -31,7 +35,6 @@ class RayCaster:
         self.n_faces = len(F)
         self.vertices, self.faces = V, F   # float64 / int64, for rasterised depth maps
         self._scene = self._mesh = None
-        self._build()
 
     def _build(self):
         from embreex import rtcore_scene as rtcs

@@ -288,12 +288,12 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs
     if opt.texture_size:  # refuse before any long computation (tiles when only too big
         plan_tiles(opt.texture_size, opt.texture_size, n_views=n_hold,     # to fuse whole)
                    available=avail)
-    caster = RayCaster(V, F)  # built once: median GSD and visibility share it
-    gsd_median, gsd_info = median_gsd(CameraNetwork(views), V, F, caster=caster)
-    from .zbuffer import can_rasterise
-
-    if all(can_rasterise(v.camera) for v in views):
-        caster.release()       # depth maps are rasterised: Embree's BVH is not needed now
+    # Embree's scene is built only if some view's depth map needs rays (its lens cannot
+    # be rasterised): the median GSD comes from rasterised depths then too
+    caster = RayCaster(V, F)
+    if prefetch is not None:
+        prefetch.wait_ready()   # it has made the face clusters median_gsd shares
+    gsd_median, _ = median_gsd(CameraNetwork(views), V, F, caster=caster)
     texel = opt.texel_size if opt.texel_size else (None if opt.texture_size else gsd_median)
     atlas = unwrap(V, F, texel_size=None if opt.existing_uv is not None else texel,
                    texture_size=opt.texture_size, padding=opt.padding,

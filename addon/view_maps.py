@@ -188,6 +188,12 @@ class MapPrefetch:
         except BaseException as err:       # handed to the caller by take()
             self._error = err
 
+    def wait_ready(self) -> None:
+        """Waits until the threads have filled addon.zbuffer's caches for this mesh and
+        these cameras (face clusters, pixel bins), so that the caller's own zbuffer calls
+        on them find them there instead of making them again beside the threads."""
+        self._ready.wait()
+
     def matches(self, key, V, F) -> bool:
         """Whether it was made for this group key and mesh (the same arrays)."""
         return self.group is not None and key == self.key and V is self._V \

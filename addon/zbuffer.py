@@ -45,17 +45,22 @@ Z_NEAR = 1e-9   # camera-frame z of the clipping plane (world units)
 class PixelBins:
     """The pixel rays of one camera, binned by their normalised coordinates.
 
-    Pixel p = i*W + j (row-major) has the unit camera-frame ray of its centre and that ray's
+    Pixel p = i*W + j (row-major; with ``pixels``, the p-th of those pixel indices only, as
+    sample_depths uses them, the cells still W x H: occlusion tiles stay small) has the unit
+    camera-frame ray of its centre and that ray's
     normalised coordinates (a, b) = (x/z, y/z); cells of size (hx, hy) from (x0, y0), nx * ny
     of them, row-major; pix (P, 5) = (a, b, ray x, y, z) of the pixels sorted by cell, pixel
     order[q] at row q, cell c's pixels at rows start[c]:start[c+1] (zero rows for pixels
-    without a ray, after the last cell). ``grid`` = (x0, y0, hx, hy, nx, ny, 1/hx, 1/hy)."""
+    without a ray, after the last cell). ``grid`` = (x0, y0, hx, hy, nx, ny, 1/hx, 1/hy,
+    1 if only some pixels else 0)."""
 
-    def __init__(self, camera):
+    def __init__(self, camera, pixels=None):
         from .projection import pixel_rays
 
         self.width, self.height = camera.width, camera.height
         rays = pixel_rays(camera)
+        if pixels is not None:      # only these (row-major indices); p then counts them
+            rays = rays[np.asarray(pixels, dtype=np.int64)]
         ok = np.all(np.isfinite(rays), axis=1) & (rays[:, 2] > 1e-12)
         ab = np.full((len(rays), 2), np.nan)
         ab[ok] = rays[ok, :2] / rays[ok, 2:3]
@@ -74,21 +79,23 @@ class PixelBins:
         self.pix = np.ascontiguousarray(np.concatenate([ab, rays], axis=1)[order])
         self.order = order.astype(np.int64)
         self.start = start.astype(np.int64)
-        self.grid = np.array([lo[0], lo[1], h[0], h[1], nx, ny, 1.0 / h[0], 1.0 / h[1]],
-                             np.float64)
+        self.grid = np.array([lo[0], lo[1], h[0], h[1], nx, ny, 1.0 / h[0], 1.0 / h[1],
+                              0.0 if pixels is None else 1.0], np.float64)
 
 
 _BINS: dict = {}
 
 
-def pixel_bins(camera) -> PixelBins:
-    key = hash(camera)
+def pixel_bins(camera, pixels=None) -> PixelBins:
+    """PixelBins of the camera (all pixels, or the row-major indices ``pixels``), cached."""
+    sub = None if pixels is None else tuple(int(p) for p in np.asarray(pixels).ravel())
+    key = (hash(camera), sub)
     hit = _BINS.get(key)
     if hit is not None and hit[0] == camera:
         return hit[1]
     if len(_BINS) > 16:
         _BINS.clear()
-    bins = PixelBins(camera)
+    bins = PixelBins(camera, sub)
     _BINS[key] = (camera, bins)
     return bins
 
@@ -113,6 +120,31 @@ def _plane(P, a, bb, c):
 
 
 @njit(inline="always", error_model="numpy")
+def _tri_cells(ax, ay, bx, by, cx, cy, grid):
+    """The cells (i0, i1, j0, j1, inclusive, not clipped to the grid) under the bounding box
+    of projected triangle a, b, c: by multiplying with the inverse cell size, widened by
+    1e-7 cell, never fewer than the pixels' own binning (a division) gives; an extra cell
+    only costs tests."""
+    x0, y0, ihx, ihy = grid[0], grid[1], grid[6], grid[7]
+    i0 = int(math.floor((min(ax, bx, cx) - x0) * ihx - 1e-7))
+    i1 = int(math.floor((max(ax, bx, cx) - x0) * ihx + 1e-7))
+    j0 = int(math.floor((min(ay, by, cy) - y0) * ihy - 1e-7))
+    j1 = int(math.floor((max(ay, by, cy) - y0) * ihy + 1e-7))
+    return i0, i1, j0, j1
+
+
+@njit(inline="always", error_model="numpy")
+def _inside(ax, ay, bx, by, cx, cy, s, px, py):
+    """Whether point (px, py) is inside triangle a, b, c of orientation s (+-1): inclusive
+    edge tests (both triangles of a shared edge claim it: no cracks), one branch, not
+    three."""
+    e0 = s * ((bx - ax) * (py - ay) - (by - ay) * (px - ax))
+    e1 = s * ((cx - bx) * (py - by) - (cy - by) * (px - bx))
+    e2 = s * ((ax - cx) * (py - cy) - (ay - cy) * (px - cx))
+    return not ((e0 < 0.0) | (e1 < 0.0) | (e2 < 0.0))
+
+
+@njit(inline="always", error_model="numpy")
 def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl, P, ia, ib,
                 ic, lazy):
     """Rasterise one projected triangle (a, b, c in normalised coordinates) whose plane in
@@ -124,14 +156,8 @@ def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl,
     if area == 0.0:
         return
     s = 1.0 if area > 0 else -1.0
-    x0, y0, ihx, ihy = grid[0], grid[1], grid[6], grid[7]
     gnx, gny = int(grid[4]), int(grid[5])
-    # cells by multiplying with the inverse cell size, widened by 1e-7 cell: never fewer
-    # than the pixels' own binning (a division) gives; an extra cell only costs tests
-    i0 = int(math.floor((min(ax, bx, cx) - x0) * ihx - 1e-7))
-    i1 = int(math.floor((max(ax, bx, cx) - x0) * ihx + 1e-7))
-    j0 = int(math.floor((min(ay, by, cy) - y0) * ihy - 1e-7))
-    j1 = int(math.floor((max(ay, by, cy) - y0) * ihy + 1e-7))
+    i0, i1, j0, j1 = _tri_cells(ax, ay, bx, by, cx, cy, grid)
     if i1 < 0 or j1 < 0 or i0 >= gnx or j0 >= gny:
         return
     i0 = max(i0, 0)
@@ -142,13 +168,7 @@ def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl,
         # the pixels of cells i0..i1 of cell row j are one run
         for qs in range(start[np.uint64(j * gnx + i0)], start[np.uint64(j * gnx + i1 + 1)]):
             q = np.uint64(qs)
-            px = pix[q, 0]
-            py = pix[q, 1]
-            # inclusive edge tests (both triangles of a shared edge claim it: no cracks)
-            e0 = s * ((bx - ax) * (py - ay) - (by - ay) * (px - ax))
-            e1 = s * ((cx - bx) * (py - by) - (cy - by) * (px - bx))
-            e2 = s * ((ax - cx) * (py - cy) - (ay - cy) * (px - cx))
-            if (e0 < 0.0) | (e1 < 0.0) | (e2 < 0.0):     # one branch, not three
+            if not _inside(ax, ay, bx, by, cx, cy, s, pix[q, 0], pix[q, 1]):
                 continue
             if lazy:
                 nx_, ny_, nz_, dc = _plane(P, ia, ib, ic)
@@ -159,6 +179,35 @@ def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl,
             t = dc / den
             if t > 0.0 and t < Dl[q]:
                 Dl[q] = t
+
+
+@njit(inline="always", error_model="numpy")
+def _raster_few(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, cand, nc, pix, Dl, P, ia,
+                ib, ic, lazy):
+    """_raster_tri over the pixels listed in cand[:nc] (rows: pixel q, its cell column and
+    row) instead of the cell runs: the same pixels are tested (those whose cell is under the
+    triangle's box) with the same arithmetic, so Dl gets the same values. For a few
+    scattered pixels (sample_depths), where each cell run would be a cache miss."""
+    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    if area == 0.0:
+        return
+    s = 1.0 if area > 0 else -1.0
+    i0, i1, j0, j1 = _tri_cells(ax, ay, bx, by, cx, cy, grid)
+    for n in range(nc):
+        if cand[n, 1] < i0 or cand[n, 1] > i1 or cand[n, 2] < j0 or cand[n, 2] > j1:
+            continue
+        q = np.uint64(cand[n, 0])
+        if not _inside(ax, ay, bx, by, cx, cy, s, pix[q, 0], pix[q, 1]):
+            continue
+        if lazy:
+            nx_, ny_, nz_, dc = _plane(P, ia, ib, ic)
+            lazy = False
+        den = nx_ * pix[q, 2] + ny_ * pix[q, 3] + nz_ * pix[q, 4]
+        if den == 0.0:
+            continue
+        t = dc / den
+        if t > 0.0 and t < Dl[q]:
+            Dl[q] = t
 
 
 @njit(parallel=True, error_model="numpy")
@@ -233,6 +282,22 @@ def _tile_max(Dl, start, gnx, gny, ti, tj):
     return mx
 
 
+@njit(inline="always", error_model="numpy")
+def _to_camera(V, R, C, P, A, v):
+    """Vertex v in the camera frame into P[v], its normalised coordinates into A[v] (when
+    in front of the clipping plane): _depth_map's vertex loop for one vertex."""
+    dx = V[v, 0] - C[0]
+    dy = V[v, 1] - C[1]
+    dz = V[v, 2] - C[2]
+    P[v, 0] = R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz
+    P[v, 1] = R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz
+    z = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
+    P[v, 2] = z
+    if z > Z_NEAR:
+        A[v, 0] = P[v, 0] / z
+        A[v, 1] = P[v, 1] / z
+
+
 @njit(error_model="numpy")
 def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, orders, pixs,
                bin_start, D, P, A, Dl_all, ckey, cbox):
@@ -259,7 +324,11 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
     ihx, ihy = grid[6], grid[7]
     gx1 = gx0 + grid[2] * grid[4]
     gy1 = gy0 + grid[3] * grid[5]
-    for v in range(nvert):
+    # a few pixels (sample_depths' bins): only the vertices of clusters that are not
+    # skipped are projected, when their faces are reached, and each face tests the few
+    # pixels under its cluster's box (the same numbers)
+    sparse = grid[8] != 0.0
+    for v in range(0 if sparse else nvert):
         dx = V[v, 0] - C[0]
         dy = V[v, 1] - C[1]
         dz = V[v, 2] - C[2]
@@ -277,6 +346,13 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
     dirty = np.zeros(ntx * nty, np.bool_)    # tmax to be recomputed
     # --- clusters: the pixel tiles their sphere may cover (cbox, -1: no culling), order
     ncl = cl_r.shape[0]
+    ccell = np.empty((ncl if sparse else 0, 4), np.int64)    # sparse: cbox in cells
+    cand = np.empty((npx if sparse else 0, 3), np.int64)      # sparse: pixel, cell i, j
+    nc = 0
+    pcell = np.empty((npx if sparse else 0, 2), np.int64)     # sparse: each pixel's cell
+    for q in range(pcell.shape[0]):      # PixelBins' own binning, the same operations
+        pcell[q, 0] = min(max(int((pix[q, 0] - grid[0]) / grid[2]), 0), gnx - 1)
+        pcell[q, 1] = min(max(int((pix[q, 1] - grid[1]) / grid[3]), 0), gny - 1)
     for g in range(ncl):
         dx = cl_c[g, 0] - C[0]
         dy = cl_c[g, 1] - C[1]
@@ -304,6 +380,11 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
             cbox[g, 1] = min(i1, gnx - 1) // TILE
             cbox[g, 2] = max(j0, 0) // TILE
             cbox[g, 3] = min(j1, gny - 1) // TILE
+            if sparse:
+                ccell[g, 0] = max(i0, 0)
+                ccell[g, 1] = min(i1, gnx - 1)
+                ccell[g, 2] = max(j0, 0)
+                ccell[g, 3] = min(j1, gny - 1)
     n_hidden = 0
     # two sweeps in storage order (a sort by distance scattered the vertex reads and cost
     # more than it saved): clusters facing the camera first, then the others, mostly
@@ -314,7 +395,7 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
                   + (C[2] - cl_c[g, 2]) * cl_n[g, 2]) > 0.0
         if cbox[g, 0] == -2 or facing != (gi < ncl):
             continue
-        if cbox[g, 0] >= 0 and ckey[g] > 0.0:
+        if cbox[g, 0] >= 0 and ckey[g] > 0.0 and not sparse:
             hidden = True
             for tj in range(cbox[g, 2], cbox[g, 3] + 1):
                 for ti in range(cbox[g, 0], cbox[g, 1] + 1):
@@ -330,6 +411,38 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
             if hidden:
                 n_hidden += 1
                 continue
+        if sparse:
+            # the pixels under the sphere's box (all of them when it has none: faces near
+            # or behind the camera), and none: nothing to draw
+            ci0, ci1, cj0, cj1 = (ccell[g, 0], ccell[g, 1], ccell[g, 2], ccell[g, 3]) \
+                if cbox[g, 0] >= 0 else (0, gnx - 1, 0, gny - 1)
+            nc = 0
+            hidden = True       # (occlusion culling per pixel instead of per tile)
+            for q in range(npx):
+                if ci0 <= pcell[q, 0] <= ci1 and cj0 <= pcell[q, 1] <= cj1:
+                    cand[nc, 0] = q
+                    cand[nc, 1] = pcell[q, 0]
+                    cand[nc, 2] = pcell[q, 1]
+                    nc += 1
+                    if not (cbox[g, 0] >= 0 and ckey[g] > 0.0 and Dl[q] <= ckey[g]):
+                        hidden = False
+            if hidden:
+                n_hidden += 1
+                continue
+            # the cluster's vertices: numbered in order of use, nearly a range
+            vlo = nvert
+            vhi = -1
+            for f in range(cl_start[g], cl_start[g + 1]):
+                for e in range(3):
+                    vlo = min(vlo, F[f, e])
+                    vhi = max(vhi, F[f, e])
+            if vhi - vlo < 6 * (cl_start[g + 1] - cl_start[g]):
+                for v in range(vlo, vhi + 1):
+                    _to_camera(V, R, C, P, A, v)
+            else:
+                for f in range(cl_start[g], cl_start[g + 1]):
+                    for e in range(3):
+                        _to_camera(V, R, C, P, A, F[f, e])
         for f in range(cl_start[g], cl_start[g + 1]):
             # (written out here: as an inlined function of its own it cost an atomic
             # incref/decref pair per array argument and face, 45 % of the time)
@@ -348,8 +461,13 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
             elif za <= Z_NEAR and zb <= Z_NEAR and zc <= Z_NEAR:
                 continue
             if front:    # the plane is computed only if a pixel centre is inside
-                _raster_tri(A[a, 0], A[a, 1], A[bb, 0], A[bb, 1], A[c, 0], A[c, 1],
-                            0.0, 0.0, 0.0, 0.0, grid, start, pix, Dl, P, a, bb, c, True)
+                if sparse:
+                    _raster_few(A[a, 0], A[a, 1], A[bb, 0], A[bb, 1], A[c, 0], A[c, 1],
+                                0.0, 0.0, 0.0, 0.0, grid, cand, nc, pix, Dl, P, a, bb, c,
+                                True)
+                else:
+                    _raster_tri(A[a, 0], A[a, 1], A[bb, 0], A[bb, 1], A[c, 0], A[c, 1],
+                                0.0, 0.0, 0.0, 0.0, grid, start, pix, Dl, P, a, bb, c, True)
                 continue
             nx_, ny_, nz_, dc = _plane(P, a, bb, c)     # of the triangle, camera frame
             # clip against z = Z_NEAR (Sutherland-Hodgman), then fan
@@ -372,10 +490,17 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
                     poly[m, 2] = Z_NEAR
                     m += 1
             for q in range(1, m - 1):
-                _raster_tri(poly[0, 0] / poly[0, 2], poly[0, 1] / poly[0, 2],
-                            poly[q, 0] / poly[q, 2], poly[q, 1] / poly[q, 2],
-                            poly[q + 1, 0] / poly[q + 1, 2], poly[q + 1, 1] / poly[q + 1, 2],
-                            nx_, ny_, nz_, dc, grid, start, pix, Dl, P, a, bb, c, False)
+                ax_, ay_ = poly[0, 0] / poly[0, 2], poly[0, 1] / poly[0, 2]
+                bx_, by_ = poly[q, 0] / poly[q, 2], poly[q, 1] / poly[q, 2]
+                cx_, cy_ = poly[q + 1, 0] / poly[q + 1, 2], poly[q + 1, 1] / poly[q + 1, 2]
+                if sparse:
+                    _raster_few(ax_, ay_, bx_, by_, cx_, cy_, nx_, ny_, nz_, dc, grid, cand,
+                                nc, pix, Dl, P, a, bb, c, False)
+                else:
+                    _raster_tri(ax_, ay_, bx_, by_, cx_, cy_, nx_, ny_, nz_, dc, grid, start,
+                                pix, Dl, P, a, bb, c, False)
+        if sparse:
+            continue
         if cbox[g, 0] >= 0:
             for tj in range(cbox[g, 2], cbox[g, 3] + 1):
                 for ti in range(cbox[g, 0], cbox[g, 1] + 1):
@@ -567,14 +692,17 @@ def edge_distances(Ds, rel: float, threads: int | None = None) -> list[np.ndarra
 _PACKED: dict = {}
 
 
-def _packed_bins(cams):
+def _packed_bins(cams, pixels=None):
     """The bins of several cameras concatenated for the kernel (cached: batches of views
-    of one survey share them): (bin_start, grids, starts, orders, pixs)."""
-    key = tuple(hash(c) for c in cams)
+    of one survey share them): (bin_start, grids, starts, orders, pixs). ``pixels``: per
+    camera, the row-major indices of the only pixels to bin (sample_depths)."""
+    subs = None if pixels is None else tuple(tuple(int(p) for p in np.asarray(px).ravel())
+                                             for px in pixels)
+    key = (tuple(hash(c) for c in cams), subs)
     hit = _PACKED.get(key)
     if hit is not None and hit[0] == cams:
         return hit[1]
-    bins = [pixel_bins(c) for c in cams]
+    bins = [pixel_bins(c, None if subs is None else subs[i]) for i, c in enumerate(cams)]
     bin_start = np.zeros((len(bins), 3), np.int64)
     s0 = s1 = 0
     for i, b in enumerate(bins):
@@ -732,6 +860,37 @@ def rasterised_depth_maps(views, V, F, stats: dict | None = None,
         stats["hidden"] = hidden
     return [D[o:o + n].reshape(v.camera.height, v.camera.width)
             for o, n, v in zip(off, sizes, views)]
+
+
+def sample_depths(views, V, F, pixels_of, serial: bool = False) -> list[np.ndarray]:
+    """Depths at a few pixels of each view: for view k, (S,) float64 metres along the
+    pixel-centre rays of ``pixels_of(camera)`` (row-major pixel indices, p = row * W + col,
+    the centre at (col + 0.5, row + 0.5)) to the first surface, inf = miss; exactly the
+    values rasterised_depth_maps gives at those pixels (the same tests, arithmetic and
+    exact occlusion culling, over only those pixels' bins, so most clusters are skipped).
+    ``serial``: as rasterised_depth_maps."""
+    from numba import get_num_threads
+
+    from .network import unique_cameras
+
+    cams, view_bins = unique_cameras(views)
+    pix = [np.asarray(pixels_of(c), dtype=np.int64).ravel() for c in cams]
+    for c, p in zip(cams, pix):
+        if len(p) and (p.min() < 0 or p.max() >= c.width * c.height):
+            raise ValueError(f"pixel indices outside the {c.width} x {c.height} image")
+    packed = _packed_bins(cams, pix)
+    mesh = face_clusters(V, F, serial)
+    R = np.ascontiguousarray([v.R for v in views], dtype=np.float64).reshape(-1, 3, 3)
+    C = np.ascontiguousarray([v.center for v in views], dtype=np.float64).reshape(-1, 3)
+    sizes = [len(pix[b]) for b in view_bins]
+    off = np.zeros(len(views), np.int64)
+    off[1:] = np.cumsum(sizes)[:-1]
+    D = np.full(int(sum(sizes)), np.inf)
+    hidden = np.zeros(len(views), np.int64)
+    kernel = depth_maps_serial if serial else depth_maps
+    kernel(*mesh, R, C, np.array(view_bins, np.int64), off, *packed[1:], packed[0], D,
+           1 if serial else get_num_threads(), hidden)
+    return [D[o:o + n] for o, n in zip(off, sizes)]
 
 
 def prepare(views, V, F, serial: bool = False) -> None:

@@ -113,6 +113,60 @@ def test_occlusion_culling_gives_the_same_maps(tmp_path, monkeypatch, cluster, m
         np.testing.assert_array_equal(a, b)
 
 
+def _behind_camera_scene():
+    cam = CameraModel("OPENCV", 96, 80, [80.0, 82.0, 47.3, 41.1, -0.2, 0.05, 1e-3, -1e-3])
+    V = np.array([[-100, -100, -1.0], [100, -100, -1.0], [100, 100, -1.0], [-100, 100, -1.0],
+                  [-2, 5, -3], [2, 5, -3], [2, 5, 1], [-2, 5, 1]], float)
+    F = np.array([[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6]])
+    return V, F, [_look_at(cam, np.array([0.0, 0.0, 0.5]), [0, 5, -0.5]),
+                  _look_at(cam, np.array([0.3, -1.0, 0.2]), [0.5, 3, -2.0])]
+
+
+@pytest.mark.parametrize("mesh", ["survey", "dense box", "behind the camera"])
+@pytest.mark.parametrize("cluster", [3, 64])
+def test_sample_depths_are_the_depth_maps_at_those_pixels(tmp_path, monkeypatch, mesh,
+                                                          cluster):
+    """sample_depths draws only what can reach a few pixels (lazily projected clusters, a
+    per-pixel occlusion test): its depths are the full maps' at those pixels, bit for bit,
+    misses included."""
+    monkeypatch.setattr(zbuffer, "CLUSTER", cluster)
+    monkeypatch.setattr(zbuffer, "_CLUSTERS", [])
+    if mesh == "survey":
+        paths = write_survey(str(tmp_path), n_views=4, width=160, height=128,
+                             supersample=1, seed=2, ground=True)
+        s = paths["scene"]
+        V, F = s.vertices, s.faces
+        views = survey_network(thermal_camera("opencv", 160, 128), s, 4, 2).views
+    elif mesh == "dense box":
+        V, F, views = _dense_box_survey()
+    else:
+        V, F, views = _behind_camera_scene()
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    full = zbuffer.rasterised_depth_maps(views, V, F)
+    rng = np.random.default_rng(3)
+
+    def pixels(cam):       # a grid, random pixels, corners and a repeated one
+        n = cam.width * cam.height
+        grid = (np.arange(4)[:, None] * (cam.height // 4) * cam.width
+                + np.arange(5)[None, :] * (cam.width // 5)).ravel()
+        return np.r_[grid, rng.choice(n, 400, replace=False), 0, n - 1, cam.width - 1, 7, 7]
+
+    want = {}
+    got = zbuffer.sample_depths(views, V, F, lambda c: want.setdefault(c, pixels(c)))
+    for v, D, d in zip(views, full, got):
+        assert d.dtype == np.float64 and d.shape == want[v.camera].shape
+        np.testing.assert_array_equal(d, D.ravel()[want[v.camera]])
+    hits = np.concatenate(got)
+    assert np.isfinite(hits).mean() > 0.2 and not np.isfinite(hits).all()
+
+
+def test_sample_depths_refuses_pixels_outside_the_image():
+    V, F, views = _behind_camera_scene()
+    with pytest.raises(ValueError, match="outside the 96 x 80 image"):
+        zbuffer.sample_depths(views, V, F, lambda c: np.array([0, 96 * 80]))
+
+
 def _sq_cv2(src):
     """cv2's exact Euclidean distances to the 0 pixels, squared and clipped as the edge map
     holds them (addon.fusion_kernel.pack_depth)."""
