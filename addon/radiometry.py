@@ -137,6 +137,18 @@ class RadiometricImage:
     celsius: np.ndarray  # float32 (H, W)
     interpretation: Interpretation
     n_masked: dict[str, int] = field(default_factory=lambda: {r: 0 for r in MASK_REASONS})
+    #: (lowest, highest) °C of the usable pixels, None if there are none (see range_c)
+    _range: tuple | None = field(default=None, repr=False, compare=False)
+
+    def range_c(self) -> tuple[float, float] | None:
+        """(lowest, highest) temperature (°C, the float32 values) of the usable pixels,
+        None when every pixel is masked."""
+        if self._range is None:
+            ok = ~np.isnan(self.celsius)
+            self._range = (float(self.celsius.min(where=ok, initial=np.inf)),
+                           float(self.celsius.max(where=ok, initial=-np.inf))) \
+                if ok.any() else ()
+        return self._range or None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -331,15 +343,16 @@ def _refuse_colour(reason: str, path) -> SurveyError:
 
 
 def _usable(raw: np.ndarray, nodata: float | None) -> np.ndarray:
-    """The finite pixels that are not nodata, as a flat float64 array (subsampled if huge)."""
+    """The finite pixels that are not nodata, as a new flat float64 array (subsampled if
+    huge)."""
     flat = raw.reshape(-1)
     if flat.size > 4_000_000:
         flat = flat[:: flat.size // 4_000_000 + 1]
-    flat = flat.astype(np.float64)
-    keep = np.isfinite(flat)
-    if nodata is not None:
-        keep &= ~np.isnan(flat) if math.isnan(nodata) else flat != nodata
-    return flat[keep]
+    k = _kernels()
+    out = np.empty(flat.size, np.float64)
+    n = k.usable(_native(flat), nodata is not None,
+                 float("nan") if nodata is None else float(nodata), out)
+    return out[:n]
 
 
 def _fmt(v: float, integer: bool) -> str:
@@ -394,12 +407,13 @@ def user_interpretation(units: str | None = None, scale: float | None = None,
 
 def _by_range(values: np.ndarray, dtype: np.dtype, path, tags: dict, scaled: str = "",
               name: str | None = None) -> Interpretation:
-    """The value-range rule for ``values`` of type ``dtype``; ``scaled`` names values that
-    were already scaled by metadata (then the float rules apply)."""
+    """The value-range rule for ``values`` of type ``dtype`` (reordered in place by the
+    percentiles); ``scaled`` names values that were already scaled by metadata (then the
+    float rules apply)."""
     if values.size == 0:
         raise SurveyError("the image has no usable pixels (all nodata, NaN or infinite), so "
                           "its units cannot be told.", path, hint=UNITS_HINT)
-    lo, hi = (float(v) for v in np.percentile(values, [1, 99]))
+    lo, hi = (float(v) for v in np.percentile(values, [1, 99], overwrite_input=True))
     name = name or np.dtype(dtype).name
     is_int = np.issubdtype(dtype, np.integer) and not scaled
     what = scaled or f"{name} values"
@@ -498,7 +512,7 @@ def detect_units(raw: np.ndarray, tiff_tags: dict, path) -> Interpretation:
             units = "kelvin" if kind == "K" else "celsius"
         detail = meta
         if values.size:
-            lo, hi = np.percentile(values, [1, 99])
+            lo, hi = np.percentile(values, [1, 99], overwrite_input=True)
             detail += f": {_celsius_text(s, o + shift, float(lo), float(hi))} (1st-99th percentile)"
         return Interpretation(units, s, o + shift, "metadata", detail)
 
@@ -511,7 +525,7 @@ def detect_units(raw: np.ndarray, tiff_tags: dict, path) -> Interpretation:
                 units = k
         detail = f"FLIR TlinearGain {gain:g} K per count in the {where} tag"
         if values.size:
-            lo, hi = np.percentile(values, [1, 99])
+            lo, hi = np.percentile(values, [1, 99], overwrite_input=True)
             detail += (f": {name} values {_range_text(float(lo), float(hi), True)} give "
                        f"{_celsius_text(gain, -ZERO_C, float(lo), float(hi))}")
         return Interpretation(units, gain, -ZERO_C, "metadata", detail)
@@ -702,28 +716,39 @@ def read_radiometric(path, units: str | None = None, scale: float | None = None,
         interp = replace(interp, detail=interp.detail +
                          f" (first of {n_pages} pages used)")
 
-    counts = {r: 0 for r in MASK_REASONS}
-    bad = np.zeros(raw.shape, dtype=bool)
-
-    def take(reason_name: str, m: np.ndarray):
-        new = m & ~bad
-        counts[reason_name] = int(new.sum())
-        bad[new] = True
-
     nodata = gdal_nodata(tags)
-    rawf = raw.astype(np.float64, copy=False)
-    if nodata is not None:
-        take("nodata", np.isnan(rawf) if math.isnan(nodata) else rawf == nodata)
-    with np.errstate(invalid="ignore", over="ignore"):
-        c = interp.to_celsius(rawf)
-    take("not finite", ~np.isfinite(rawf) | ~np.isfinite(c))
-    with np.errstate(invalid="ignore"):
-        if lo is not None:
-            take("below range", c < lo)
-        if hi is not None:
-            take("above range", c > hi)
-    if mask_path is not None:
-        take("mask file", ~_read_mask(mask_path, raw.shape, path))
-    out = c.astype(np.float32)
-    out[bad] = np.nan
-    return RadiometricImage(path=path, celsius=out, interpretation=interp, n_masked=counts)
+    use = (_read_mask(mask_path, raw.shape, path) if mask_path is not None
+           else np.ones((1, 1), bool))
+    out = np.empty(raw.shape, np.float32)
+    n = np.zeros(len(MASK_REASONS), np.int64)
+    n_ok, t_lo, t_hi = _kernels().to_celsius_masked(
+        _native(raw), float(interp.scale), float(interp.offset),
+        nodata is not None, float("nan") if nodata is None else float(nodata),
+        lo is not None, float(lo) if lo is not None else 0.0,
+        hi is not None, float(hi) if hi is not None else 0.0,
+        mask_path is not None, np.ascontiguousarray(use, dtype=bool), out, n)
+    counts = {r: int(c) for r, c in zip(MASK_REASONS, n)}
+    return RadiometricImage(path=path, celsius=out, interpretation=interp, n_masked=counts,
+                            _range=(float(t_lo), float(t_hi)) if n_ok else ())
+
+
+_KERNELS = None
+
+
+def _native(a: np.ndarray) -> np.ndarray:
+    """``a`` C-contiguous in native byte order, float16 widened to float32 (exactly): what
+    the compiled passes take."""
+    if a.dtype == np.float16:
+        a = a.astype(np.float32)
+    elif not a.dtype.isnative:
+        a = a.astype(a.dtype.newbyteorder("="))
+    return np.ascontiguousarray(a)
+
+
+def _kernels():
+    """The compiled passes (addon.radiometry_kernels), imported on first use (numba)."""
+    global _KERNELS
+    if _KERNELS is None:
+        from . import radiometry_kernels
+        _KERNELS = radiometry_kernels
+    return _KERNELS

@@ -272,10 +272,7 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs
             "masked_pixels": dict(img.n_masked),
             "image_mask": None if opt.image_mask is None
             else {**opt.image_mask.as_dict(), "removed_pixels": int(n_cut)},
-            "valid_range_C": [float(np.nanmin(img.celsius)) if np.isfinite(img.celsius).any()
-                              else None,
-                              float(np.nanmax(img.celsius)) if np.isfinite(img.celsius).any()
-                              else None],
+            "valid_range_C": list(img.range_c() or (None, None)),
         }
         yield "read", len(views), len(network.views)
     timings["read images"] = time.perf_counter() - t0

@@ -474,3 +474,80 @@ def test_dunr_all_files_ask():
         with pytest.raises(SurveyError) as e:
             detect_units(raw, {271: "Workswell", 272: "WIRIS Pro"}, f)
         assert e.value.path == f
+
+
+def _numpy_celsius(raw, scale, offset, nodata, lo, hi, use):
+    """The numpy expressions the compiled pass replaced (the reference): °C float32 with
+    NaN where masked, and the counts per reason, each pixel under its first reason."""
+    counts = {r: 0 for r in MASK_REASONS}
+    bad = np.zeros(raw.shape, bool)
+
+    def take(name, m):
+        new = m & ~bad
+        counts[name] = int(new.sum())
+        bad[new] = True
+
+    rawf = raw.astype(np.float64, copy=False)
+    if nodata is not None:
+        take("nodata", np.isnan(rawf) if np.isnan(nodata) else rawf == nodata)
+    with np.errstate(invalid="ignore", over="ignore"):
+        c = rawf * scale + offset
+    take("not finite", ~np.isfinite(rawf) | ~np.isfinite(c))
+    with np.errstate(invalid="ignore"):
+        if lo is not None:
+            take("below range", c < lo)
+        if hi is not None:
+            take("above range", c > hi)
+    if use is not None:
+        take("mask file", ~use)
+    with np.errstate(over="ignore"):
+        out = c.astype(np.float32)
+    out[bad] = np.nan
+    return out, counts
+
+
+@pytest.mark.parametrize("dtype", ["uint16", "int16", ">u2", "float16", "float32", ">f4",
+                                   "float64"])
+def test_compiled_conversion_is_the_numpy_one_bit_for_bit(dtype):
+    from addon.radiometry import _kernels, _native
+
+    rng = np.random.default_rng(7)
+    dt = np.dtype(dtype)
+    if dt.kind == "f":
+        raw = (rng.normal(20, 30, (37, 53))).astype(dt)
+        raw.flat[::11] = np.nan
+        raw.flat[5::17] = np.inf
+        raw.flat[7::19] = -np.inf
+        raw.flat[3::13] = -9999
+    else:
+        info = np.iinfo(dt)
+        raw = rng.integers(info.min, info.max, (37, 53), endpoint=True).astype(dt)
+        raw.flat[3::13] = 0
+    use = rng.random(raw.shape) > 0.2
+    cases = [(0.01, -273.15, None, None, None, None), (1.0, 0.0, -9999.0, -30.0, 60.0, use),
+             (0.1, -273.15, 0.0, None, 2000.0, None), (1e300, 1e300, float("nan"), -50.0,
+                                                       None, use)]
+    for scale, offset, nodata, lo, hi, u in cases:
+        want, wcounts = _numpy_celsius(raw, scale, offset, nodata, lo, hi, u)
+        out = np.empty(raw.shape, np.float32)
+        n = np.zeros(len(MASK_REASONS), np.int64)
+        n_ok, t_lo, t_hi = _kernels().to_celsius_masked(
+            _native(raw), scale, offset, nodata is not None,
+            np.nan if nodata is None else nodata, lo is not None, lo or 0.0,
+            hi is not None, hi or 0.0, u is not None,
+            np.ones((1, 1), bool) if u is None else u, out, n)
+        np.testing.assert_array_equal(out.view(np.uint32), want.view(np.uint32))
+        assert dict(zip(MASK_REASONS, n.tolist())) == wcounts
+        ok = ~np.isnan(want)
+        assert n_ok == ok.sum() > 0
+        assert (t_lo, t_hi) == (want[ok].min(), want[ok].max())
+        assert sum(wcounts.values()) > 0 or (nodata is None and lo is None and dt.kind != "f")
+        # the usable values for unit detection: finite, not nodata, in order
+        flat = raw.reshape(-1).astype(np.float64)
+        keep = np.isfinite(flat)
+        if nodata is not None:
+            keep &= ~np.isnan(flat) if np.isnan(nodata) else flat != nodata
+        buf = np.empty(flat.size)
+        m = _kernels().usable(_native(raw.reshape(-1)), nodata is not None,
+                              np.nan if nodata is None else nodata, buf)
+        np.testing.assert_array_equal(buf[:m], flat[keep])
