@@ -512,16 +512,25 @@ class TexelSurface:
     def __len__(self) -> int:
         return len(self.rows)
 
-    def take(self, idx: np.ndarray) -> "TexelSurface":
+    def take(self, idx: np.ndarray, check: bool = True) -> "TexelSurface":
         """The same texels in another order (idx a permutation of range(K)), e.g.
-        addon.projection.visit_order's; per-texel arrays are reindexed, the rest shared."""
-        idx = np.asarray(idx)
-        if len(idx) != len(self) or (len(idx) and not np.array_equal(
+        addon.projection.visit_order's; per-texel arrays are reindexed (in parallel), the
+        rest shared. ``check=False`` skips the permutation test, for orders that are
+        permutations by construction."""
+        from .atlas_raster import gather_rows
+
+        idx = np.ascontiguousarray(idx, dtype=np.int64)
+        if len(idx) != len(self) or (check and len(idx) and not np.array_equal(
                 np.bincount(idx, minlength=len(self)), np.ones(len(self), np.int64))):
             raise ValueError("take() needs a permutation of the texels")
 
-        def re(a):      # np.take: ~4x faster than a[idx] on (K, 3) arrays
-            return None if a is None else np.take(a, idx, axis=0)
+        def re(a):
+            if a is None:
+                return None
+            src = np.ascontiguousarray(a)
+            out = np.empty((len(idx),) + src.shape[1:], src.dtype)
+            gather_rows(src.reshape(len(src), -1), idx, out.reshape(len(idx), -1))
+            return out
         return TexelSurface(self.width, self.height, re(self.rows), re(self.cols),
                             re(self.xyz), re(self.texel_normal), re(self.face), re(self.bary),
                             self.area, self.overlaps, self.extra, self.face_normals)

@@ -16,7 +16,7 @@ texel order, as the numpy code's ``owner[lin] = order`` does; the per-texel owne
 tells which texels are taken when small faces get their extra texel.
 
 Also the parallel helpers that assemble the texture images from per-texel results (fill,
-scatter, put, scatter_take, gutter_apply, viewer_channels).
+scatter, put, scatter_take, gutter_apply, viewer_channels) and reorder texels (gather_rows).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from numba import njit, prange
 from .fusion_kernel import _cache_per_module
 
 __all__ = ["rasterize_fast", "face_areas", "uv_areas", "gutter_sources", "fill", "scatter",
-           "put", "scatter_take", "gutter_apply", "viewer_channels"]
+           "put", "scatter_take", "gutter_apply", "viewer_channels", "gather_rows"]
 
 _SUB_BITS = 10            # = addon.atlas._SUB_BITS (fixed point: 1/1024 texel)
 _SUB = 1 << _SUB_BITS
@@ -374,6 +374,16 @@ def viewer_channels(T, no_data, Y, A):
 
 
 @njit(parallel=True, error_model="numpy")
+def gather_rows(src, idx, out):
+    """out[k] = src[idx[k]] for the rows of (N, C) arrays, in parallel (numpy's take along
+    axis 0, values copied as they are)."""
+    for k in prange(idx.shape[0]):
+        i = idx[k]
+        for c in range(src.shape[1]):
+            out[k, c] = src[i, c]
+
+
+@njit(parallel=True, error_model="numpy")
 def put(lin, value, dst):
     """dst[lin[k]] = value in parallel."""
     for k in prange(lin.shape[0]):
@@ -389,7 +399,7 @@ def scatter_take(lin, idx, table, dst):
 
 for _fn in (_count, _fill, _clear, _claim, _lost, _compact, _normals, face_areas,
             uv_areas, gutter_sources, fill, scatter, put, scatter_take, gutter_apply,
-            viewer_channels):
+            viewer_channels, gather_rows):
     _cache_per_module(_fn)
 del _fn
 

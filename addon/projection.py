@@ -272,7 +272,7 @@ def in_visit_order(surface):
     go with it (``_face_groups`` attribute, in its own texel order), not to be computed
     twice."""
     groups = _face_groups(surface)
-    out = surface.take(groups[0])
+    out = surface.take(groups[0], check=False)    # every texel once, by construction
     out._face_groups = (None,) + groups[1:]       # None: in visiting order
     return out
 

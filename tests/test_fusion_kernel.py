@@ -155,6 +155,16 @@ def test_surface_in_visiting_order_gives_the_same_texture(scene):
                                       moved.image(getattr(b, name)), err_msg=name)
     with pytest.raises(ValueError, match="permutation"):
         surface.take(np.zeros(len(surface), np.int64))
+    # the parallel gather is numpy's take, every per-texel array, bit for bit
+    perm = np.random.default_rng(1).permutation(len(surface))
+    for fast in (surface.take(perm), surface.take(perm, check=False)):
+        for name in ("rows", "cols", "xyz", "texel_normal", "face", "bary"):
+            a, b = getattr(surface, name), getattr(fast, name)
+            if a is None:
+                assert b is None
+                continue
+            assert b.dtype == a.dtype and b.shape == a.shape
+            np.testing.assert_array_equal(b, np.take(a, perm, axis=0), err_msg=name)
 
 
 @pytest.mark.parametrize("bad,match", [({"max_views": -1}, "max_views"),
