@@ -60,6 +60,25 @@ def uv_areas(uv, F):
 
 
 @njit(parallel=True, error_model="numpy")
+def _row_counts(covered, r):
+    """(H, W) int32: how many texels of row y within columns x - r .. x + r are covered (a
+    sliding window per row)."""
+    H, W = covered.shape
+    out = np.empty((H, W), np.int32)
+    for y in prange(H):
+        c = 0
+        for x in range(min(r, W - 1) + 1):
+            c += 1 if covered[y, x] else 0
+        for x in range(W):
+            out[y, x] = c
+            if x + r + 1 < W and covered[y, x + r + 1]:
+                c += 1
+            if x - r >= 0 and covered[y, x - r]:
+                c -= 1
+    return out
+
+
+@njit(parallel=True, error_model="numpy")
 def gutter_sources(covered, chart, use_chart, r, src):
     """For addon.atlas.gutter_fill: src[y, x] = y' * W + x' of the covered texel whose value
     the uncovered texel (y, x) takes, -1 where it keeps its own; int32 (H, W).
@@ -72,10 +91,17 @@ def gutter_sources(covered, chart, use_chart, r, src):
     (cv2's 5x5 mask) approximates."""
     H, W = covered.shape
     R = int(math.floor(r * math.sqrt(2.0)))
+    rc = _row_counts(covered, int(r))
     for y in prange(H):
         for x in range(W):
             src[y, x] = -1
             if covered[y, x]:
+                continue
+            # no covered texel within Chebyshev distance r (most of the empty atlas): -1
+            k = 0
+            for yy in range(max(y - int(r), 0), min(y + int(r) + 1, H)):
+                k += rc[yy, x]
+            if k == 0:
                 continue
             own = chart[y, x] if use_chart else -1
             best = np.int64(-1)
@@ -397,7 +423,7 @@ def scatter_take(lin, idx, table, dst):
         dst[lin[k]] = table[idx[k]]
 
 
-for _fn in (_count, _fill, _clear, _claim, _lost, _compact, _normals, face_areas,
+for _fn in (_row_counts, _count, _fill, _clear, _claim, _lost, _compact, _normals, face_areas,
             uv_areas, gutter_sources, fill, scatter, put, scatter_take, gutter_apply,
             viewer_channels, gather_rows):
     _cache_per_module(_fn)

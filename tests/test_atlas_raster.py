@@ -334,3 +334,14 @@ def test_viewer_channels_and_gutter_copy_match_numpy():
     at = src >= 0
     ref[at] = img[src[at]]
     assert np.array_equal(out.view(np.uint32), ref.view(np.uint32))
+
+
+@pytest.mark.parametrize("shape,r", [((30, 41), 3), ((5, 2), 3), ((7, 9), 1), ((3, 1), 4)])
+def test_row_counts_are_the_covered_texels_of_each_row_window(shape, r):
+    """gutter_sources' quick test: covered texels of row y within columns x - r .. x + r."""
+    from addon.atlas_raster import _row_counts
+
+    cov = np.random.default_rng(r).random(shape) < 0.3
+    want = np.array([[cov[y, max(x - r, 0):x + r + 1].sum() for x in range(shape[1])]
+                     for y in range(shape[0])])
+    np.testing.assert_array_equal(_row_counts(cov, r), want)
