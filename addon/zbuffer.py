@@ -782,6 +782,24 @@ def _sphere(V, Fs, cl_start, g, cc, cr, cn):
 _CLUSTERS: list = []
 
 
+@njit(nogil=True, error_model="numpy")
+def _first_use(idx, n):
+    """Vertices in order of first use in ``idx`` (flat vertex indices < n): (rank (n,) int64,
+    the new number of each vertex, -1 if unused; the used vertices in that order). One pass
+    (np.unique with return_index, then argsort of the first uses, took 0.35 s on 3.2 M
+    indices)."""
+    rank = np.full(n, -1, np.int64)
+    order = np.empty(n, np.int64)
+    m = 0
+    for i in range(idx.shape[0]):
+        v = idx[i]
+        if rank[v] < 0:
+            rank[v] = m
+            order[m] = v
+            m += 1
+    return rank, order[:m]
+
+
 def face_clusters(V, F, serial: bool = False):
     """Faces in clusters of CLUSTER, consecutive along a Z-curve of their centroids:
     (vertices in order of first use by those faces (N', 3) float64, the faces in that
@@ -810,11 +828,8 @@ def face_clusters(V, F, serial: bool = False):
         Fs = Fd.reshape(0, 3)
     # vertices renumbered in order of first use: the faces' vertex reads, a random gather
     # that cost as much as all the rasterising, become nearly a stream
-    used, first = np.unique(Fs.ravel(), return_index=True)
-    by_use = np.argsort(first, kind="stable")
-    rank = np.empty(len(Vd), np.int64)
-    rank[used[by_use]] = np.arange(len(used))
-    Vs = np.ascontiguousarray(Vd[used[by_use]])
+    rank, by_use = _first_use(Fs.reshape(-1), len(Vd))
+    Vs = np.ascontiguousarray(Vd[by_use])
     Fs = np.ascontiguousarray(rank[Fs])
     cl_start = np.r_[np.arange(0, len(Fs), CLUSTER), len(Fs)].astype(np.int64)
     cc, cr, cn = (_spheres_serial if serial else _spheres)(Vs, Fs, cl_start)
@@ -908,7 +923,7 @@ def _cached():
     from .fusion_kernel import _cache_per_module
 
     for fn in (depth_maps, depth_maps_serial, _depth_range, _depth_map, edge_source, _spheres,
-               _spheres_serial, _sphere, _tile_max, claim_all, sq_edge_distances,
+               _spheres_serial, _sphere, _tile_max, claim_all, sq_edge_distances, _first_use,
                view_maps_claimed):
         _cache_per_module(fn)
 

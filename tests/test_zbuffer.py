@@ -205,3 +205,14 @@ def test_squared_edge_distances_are_cv2s_exact_transform():
         cases.append(np.where(rng.random((h, w)) < p, 0, 255).astype(np.uint8))
     for src in cases:
         np.testing.assert_array_equal(_sq_numba(src), _sq_cv2(src), err_msg=str(src.shape))
+
+
+def test_first_use_order_is_numpys():
+    """Vertices renumbered in order of first use, as np.unique + argsort of first uses."""
+    idx = np.random.default_rng(4).integers(0, 500, 3000)
+    rank, order = zbuffer._first_use(idx, 600)
+    used, first = np.unique(idx, return_index=True)
+    want = used[np.argsort(first, kind="stable")]
+    np.testing.assert_array_equal(order, want)
+    np.testing.assert_array_equal(rank[want], np.arange(len(want)))
+    assert (rank[np.setdiff1d(np.arange(600), used)] == -1).all()
