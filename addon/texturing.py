@@ -369,7 +369,7 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs
     mean_n = float(channels["n"].sum(dtype=np.float64) / n_seen) if n_seen else 0.0
     angles = channels["angle"][seen]
     angles = angles[np.isfinite(angles)]
-    median_angle = float(np.median(angles)) if len(angles) else None
+    median_angle = float(np.median(angles, overwrite_input=True)) if len(angles) else None
     del seen, angles
     from .atlas import _face_areas
 

@@ -298,6 +298,59 @@ def _to_camera(V, R, C, P, A, v):
         A[v, 1] = P[v, 1] / z
 
 
+@njit(inline="always", error_model="numpy")
+def _hidden_by_faces(F, P, A, cl_start, g, grid, gnx, gny, ntx, key, tmax, dirty, Dl, start,
+                     cbox):
+    """The occlusion test of cluster g again with its faces' own box (their projected
+    vertices, when all are in front: a sphere's box is several times larger, and near a
+    silhouette it reaches tiles of sky that nothing hides) and their nearest possible hit
+    (the smallest vertex z: a hit's distance along its unit ray is at least its z). True
+    when every tile under that box already holds depths at most that near, so that no face
+    of the cluster can lower one. Otherwise cbox[g] becomes that box's tiles (fewer tiles
+    to mark for recomputation after drawing)."""
+    amin = bmin = np.inf
+    amax = bmax = -np.inf
+    zmin = np.inf
+    for f in range(cl_start[g], cl_start[g + 1]):
+        for e in range(3):
+            v = np.uint64(F[f, e])
+            z = P[v, 2]
+            if not z > Z_NEAR:
+                return False
+            zmin = min(zmin, z)
+            amin = min(amin, A[v, 0])
+            amax = max(amax, A[v, 0])
+            bmin = min(bmin, A[v, 1])
+            bmax = max(bmax, A[v, 1])
+    i0 = int(math.floor((amin - grid[0]) * grid[6] - 1e-7))
+    i1 = int(math.floor((amax - grid[0]) * grid[6] + 1e-7))
+    j0 = int(math.floor((bmin - grid[1]) * grid[7] - 1e-7))
+    j1 = int(math.floor((bmax - grid[1]) * grid[7] + 1e-7))
+    if i1 < 0 or j1 < 0 or i0 >= gnx or j0 >= gny:
+        return True                       # every face projects outside the pixels
+    t0, t1 = max(i0, 0) // TILE, min(i1, gnx - 1) // TILE
+    s0, s1 = max(j0, 0) // TILE, min(j1, gny - 1) // TILE
+    key = max(key, zmin * (1.0 - 1e-9))
+    hidden = True
+    for tj in range(s0, s1 + 1):
+        for ti in range(t0, t1 + 1):
+            t = tj * ntx + ti
+            if dirty[t]:
+                tmax[t] = _tile_max(Dl, start, gnx, gny, ti, tj)
+                dirty[t] = False
+            if not tmax[t] <= key:
+                hidden = False
+                break
+        if not hidden:
+            break
+    if not hidden:
+        cbox[g, 0] = t0
+        cbox[g, 1] = t1
+        cbox[g, 2] = s0
+        cbox[g, 3] = s1
+    return hidden
+
+
 @njit(error_model="numpy")
 def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, orders, pixs,
                bin_start, D, P, A, Dl_all, ckey, cbox):
@@ -408,6 +461,9 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
                         break
                 if not hidden:
                     break
+            if not hidden and gi >= ncl:    # facing away: mostly hidden but for the box
+                hidden = _hidden_by_faces(F, P, A, cl_start, g, grid, gnx, gny, ntx, ckey[g],
+                                          tmax, dirty, Dl, start, cbox)
             if hidden:
                 n_hidden += 1
                 continue
