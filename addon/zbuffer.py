@@ -299,6 +299,48 @@ def _to_camera(V, R, C, P, A, v):
 
 
 @njit(inline="always", error_model="numpy")
+def _faces_box(F, P, A, cl_start, g, grid):
+    """(ok, i0, i1, j0, j1, zmin): the cells under the box of cluster g's projected vertices
+    (widened as _tri_cells', not clipped) and their smallest z; ok False (and the rest
+    meaningless) when a vertex is not in front of the clipping plane."""
+    amin = bmin = zmin = np.inf
+    amax = bmax = -np.inf
+    for f in range(cl_start[g], cl_start[g + 1]):
+        for e in range(3):
+            v = np.uint64(F[f, e])
+            z = P[v, 2]
+            if not z > Z_NEAR:
+                return False, 0, 0, 0, 0, 0.0
+            zmin = min(zmin, z)
+            amin = min(amin, A[v, 0])
+            amax = max(amax, A[v, 0])
+            bmin = min(bmin, A[v, 1])
+            bmax = max(bmax, A[v, 1])
+    return (True, int(math.floor((amin - grid[0]) * grid[6] - 1e-7)),
+            int(math.floor((amax - grid[0]) * grid[6] + 1e-7)),
+            int(math.floor((bmin - grid[1]) * grid[7] - 1e-7)),
+            int(math.floor((bmax - grid[1]) * grid[7] + 1e-7)), zmin)
+
+
+@njit(inline="always", error_model="numpy")
+def _in_faces_box(F, P, A, cl_start, g, grid, cand, nc):
+    """sample_depths' candidate pixels cand[:nc] (pixel, cell i, j) kept in place when their
+    cell lies under the box of cluster g's projected vertices (all of them when a vertex is
+    not in front); returns how many are kept. A face's cells lie in that box, so the others
+    are never tested by any of its faces."""
+    ok, i0, i1, j0, j1, _ = _faces_box(F, P, A, cl_start, g, grid)
+    if not ok:
+        return nc
+    m = 0
+    for n in range(nc):
+        if i0 <= cand[n, 1] <= i1 and j0 <= cand[n, 2] <= j1:
+            for e in range(3):
+                cand[m, e] = cand[n, e]
+            m += 1
+    return m
+
+
+@njit(inline="always", error_model="numpy")
 def _hidden_by_faces(F, P, A, cl_start, g, grid, gnx, gny, ntx, key, tmax, dirty, Dl, start,
                      cbox):
     """The occlusion test of cluster g again with its faces' own box (their projected
@@ -308,24 +350,9 @@ def _hidden_by_faces(F, P, A, cl_start, g, grid, gnx, gny, ntx, key, tmax, dirty
     when every tile under that box already holds depths at most that near, so that no face
     of the cluster can lower one. Otherwise cbox[g] becomes that box's tiles (fewer tiles
     to mark for recomputation after drawing)."""
-    amin = bmin = np.inf
-    amax = bmax = -np.inf
-    zmin = np.inf
-    for f in range(cl_start[g], cl_start[g + 1]):
-        for e in range(3):
-            v = np.uint64(F[f, e])
-            z = P[v, 2]
-            if not z > Z_NEAR:
-                return False
-            zmin = min(zmin, z)
-            amin = min(amin, A[v, 0])
-            amax = max(amax, A[v, 0])
-            bmin = min(bmin, A[v, 1])
-            bmax = max(bmax, A[v, 1])
-    i0 = int(math.floor((amin - grid[0]) * grid[6] - 1e-7))
-    i1 = int(math.floor((amax - grid[0]) * grid[6] + 1e-7))
-    j0 = int(math.floor((bmin - grid[1]) * grid[7] - 1e-7))
-    j1 = int(math.floor((bmax - grid[1]) * grid[7] + 1e-7))
+    ok, i0, i1, j0, j1, zmin = _faces_box(F, P, A, cl_start, g, grid)
+    if not ok:
+        return False
     if i1 < 0 or j1 < 0 or i0 >= gnx or j0 >= gny:
         return True                       # every face projects outside the pixels
     t0, t1 = max(i0, 0) // TILE, min(i1, gnx - 1) // TILE
@@ -499,6 +526,11 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
                 for f in range(cl_start[g], cl_start[g + 1]):
                     for e in range(3):
                         _to_camera(V, R, C, P, A, F[f, e])
+            # only the pixels under the faces' own box (vertices all in front), if any
+            nc = _in_faces_box(F, P, A, cl_start, g, grid, cand, nc)
+            if nc == 0:
+                n_hidden += 1
+                continue
         for f in range(cl_start[g], cl_start[g + 1]):
             # (written out here: as an inlined function of its own it cost an atomic
             # incref/decref pair per array argument and face, 45 % of the time)
