@@ -285,7 +285,7 @@ def _tile_max(Dl, start, gnx, gny, ti, tj):
 @njit(inline="always", error_model="numpy")
 def _to_camera(V, R, C, P, A, v):
     """Vertex v in the camera frame into P[v], its normalised coordinates into A[v] (when
-    in front of the clipping plane): _depth_map's vertex loop for one vertex."""
+    in front of the clipping plane)."""
     dx = V[v, 0] - C[0]
     dy = V[v, 1] - C[1]
     dz = V[v, 2] - C[2]
@@ -409,16 +409,7 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
     # pixels under its cluster's box (the same numbers)
     sparse = grid[8] != 0.0
     for v in range(0 if sparse else nvert):
-        dx = V[v, 0] - C[0]
-        dy = V[v, 1] - C[1]
-        dz = V[v, 2] - C[2]
-        P[v, 0] = R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz
-        P[v, 1] = R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz
-        z = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
-        P[v, 2] = z
-        if z > Z_NEAR:
-            A[v, 0] = P[v, 0] / z
-            A[v, 1] = P[v, 1] / z
+        _to_camera(V, R, C, P, A, v)
     poly = np.empty((4, 3))
     ntx = (gnx + TILE - 1) // TILE
     nty = (gny + TILE - 1) // TILE
