@@ -851,9 +851,8 @@ def median_gsd(network, V, F, samples_per_view: int = 64, caster=None) -> tuple[
         V, F, _ = _check_mesh(V, F)
     views = list(network.views)
     if views and all(can_rasterise(v.camera) for v in views):
-        dists = sample_depths(views, np.ascontiguousarray(V, dtype=np.float64),
-                              np.ascontiguousarray(F, dtype=np.int64),
-                              lambda cam: gsd_pixel_indices(cam, samples_per_view),
+        # (V, F as given: addon.zbuffer caches the face clusters by these very arrays)
+        dists = sample_depths(views, V, F, lambda cam: gsd_pixel_indices(cam, samples_per_view),
                               serial=True)
     else:
         caster = caster if caster is not None else RayCaster(V, F)

@@ -532,8 +532,18 @@ def _slab_distance(o, d, lo, hi):
     return np.where((tf >= tn) & (tf > 0), np.maximum(tn, 0), np.inf)
 
 
-def test_median_gsd_against_analytic_distance():
-    cam = CameraModel("PINHOLE", 640, 480, [1800.0, 1800.0, 320.0, 240.0])
+@pytest.mark.parametrize("model", ["PINHOLE", "OPENCV_FISHEYE"])
+def test_median_gsd_against_analytic_distance(model):
+    """Rasterised depths at the sample pixels (pinhole lenses) or Embree rays (fisheye)."""
+    from addon.zbuffer import can_rasterise
+
+    params = [1800.0, 1800.0, 320.0, 240.0] + ([0.01, 0.0, 0.0, 0.0] if "FISH" in model
+                                               else [])
+    cam = CameraModel(model, 640, 480, params)
+    assert can_rasterise(cam) == (model == "PINHOLE")
+    px, q = A.gsd_pixels(cam, 64), A.gsd_pixel_indices(cam, 64)
+    assert len(q) == 64 and len(set(q.tolist())) == 64 and np.all(px % 1 == 0.5)
+    np.testing.assert_array_equal(np.floor(px[:, 1]) * cam.width + np.floor(px[:, 0]), q)
     net = ring_network(cam, n=8, radius=20.0, heights=(3.0, 3.5), target=(0.0, 0.0, 3.0))
     V, F = box_mesh(BOX, 4)
     med, info = A.median_gsd(net, V, F, samples_per_view=64)
