@@ -136,12 +136,16 @@ def _tri_cells(ax, ay, bx, by, cx, cy, grid):
 @njit(inline="always", error_model="numpy")
 def _inside(ax, ay, bx, by, cx, cy, s, px, py):
     """Whether point (px, py) is inside triangle a, b, c of orientation s (+-1): inclusive
-    edge tests (both triangles of a shared edge claim it: no cracks), one branch, not
-    three."""
+    edge tests (both triangles of a shared edge claim it: no cracks). One branch, not
+    three: LLVM splits a branch on ``(e0 < 0) | (e1 < 0) | (e2 < 0)`` into three, each
+    unpredictable (most tested pixels lie just outside a small triangle), which cost ~13 %
+    of the depth maps. The sum of the negative parts is < 0 exactly when one is negative
+    (no cancellation; a NaN counts as not negative, as in the comparisons)."""
     e0 = s * ((bx - ax) * (py - ay) - (by - ay) * (px - ax))
     e1 = s * ((cx - bx) * (py - by) - (cy - by) * (px - bx))
     e2 = s * ((ax - cx) * (py - cy) - (ay - cy) * (px - cx))
-    return not ((e0 < 0.0) | (e1 < 0.0) | (e2 < 0.0))
+    neg = (e0 if e0 < 0.0 else 0.0) + (e1 if e1 < 0.0 else 0.0) + (e2 if e2 < 0.0 else 0.0)
+    return not neg < 0.0
 
 
 @njit(inline="always", error_model="numpy")

@@ -216,3 +216,33 @@ def test_first_use_order_is_numpys():
     np.testing.assert_array_equal(order, want)
     np.testing.assert_array_equal(rank[want], np.arange(len(want)))
     assert (rank[np.setdiff1d(np.arange(600), used)] == -1).all()
+
+
+def test_inside_test_is_the_three_edge_comparisons():
+    """zbuffer._inside (one branch) against the plain comparisons it replaces, on random
+    triangles and points, on edges and vertices (e = 0, -0), and with inf / NaN edges."""
+    from numba import njit
+
+    @njit
+    def inside(ax, ay, bx, by, cx, cy, s, px, py):
+        return zbuffer._inside(ax, ay, bx, by, cx, cy, s, px, py)
+
+    def plain(ax, ay, bx, by, cx, cy, s, px, py):
+        e = [s * ((bx - ax) * (py - ay) - (by - ay) * (px - ax)),
+             s * ((cx - bx) * (py - by) - (cy - by) * (px - bx)),
+             s * ((ax - cx) * (py - cy) - (ay - cy) * (px - cx))]
+        return not any(x < 0.0 for x in e)
+
+    rng = np.random.default_rng(1)
+    cases = [tuple(rng.integers(-2, 3, 6).astype(float)) + (s,) + tuple(rng.integers(-2, 3, 2)
+             .astype(float)) for s in (1.0, -1.0) for _ in range(400)]      # many on edges
+    cases += [tuple(rng.normal(size=6)) + (1.0,) + tuple(rng.normal(size=2) * 0.3)
+              for _ in range(2000)]
+    big = 1e300
+    cases += [(0, 0, big, 0, 0, big, 1.0, 1.0, 1.0), (0, 0, np.inf, 0, 0, 1, 1.0, 0.5, 0.5),
+              (0, 0, np.inf, 0, 0, 1, 1.0, -0.5, 0.5), (np.nan, 0, 1, 0, 0, 1, 1.0, 0.2, 0.2),
+              (0, 0, 1, 0, 0, 1, 1.0, np.nan, 0.2), (0, 0, 1, 0, 0, 1, -1.0, -0.0, 0.0)]
+    got = [inside(*map(float, c)) for c in cases]
+    want = [plain(*map(float, c)) for c in cases]
+    assert got == want
+    assert 0.05 < np.mean(want) < 0.8
