@@ -215,7 +215,7 @@ def _raster_few(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, cand, nc, pix, 
 
 
 @njit(parallel=True, error_model="numpy")
-def depth_maps(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_off, grids, starts,
+def depth_maps(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off, grids, starts,
                orders, pixs, bin_start, D, n_blocks, hidden):
     """Depth maps of several views into D (float64, inf-initialised, view k at pix_off[k]).
 
@@ -229,18 +229,18 @@ def depth_maps(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_
     nblk = max(1, min(nv, n_blocks))
     per = (nv + nblk - 1) // nblk
     for blk in prange(nblk):
-        _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_off,
+        _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off,
                      grids, starts, orders, pixs, bin_start, D, hidden, blk * per,
                      min(nv, (blk + 1) * per))
 
 
 @njit(nogil=True, error_model="numpy")
-def depth_maps_serial(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_off,
+def depth_maps_serial(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off,
                       grids, starts, orders, pixs, bin_start, D, n_blocks, hidden):
     """depth_maps on the calling thread only (``n_blocks`` is ignored), without the GIL and
     without numba's threading layer: safe on a background thread beside parallel kernels.
     The same maps bit for bit."""
-    _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_off,
+    _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off,
                  grids, starts, orders, pixs, bin_start, D, hidden, 0, view_R.shape[0])
 
 
@@ -258,13 +258,13 @@ def _raster_work(V, cl_r, bin_start):
 
 
 @njit(nogil=True, error_model="numpy")
-def _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, pix_off, grids,
+def _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off, grids,
                  starts, orders, pixs, bin_start, D, hidden, k0, k1):
     """Views k0 <= k < k1 of depth_maps, one after the other; their work arrays are
     allocated once (first touches of fresh memory are slow), not per view."""
     P, A, Dl, ckey, cbox = _raster_work(V, cl_r, bin_start)
     for k in range(k0, k1):
-        hidden[k] = _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, view_R[k], view_C[k],
+        hidden[k] = _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R[k], view_C[k],
                                view_bins[k], pix_off[k], grids, starts, orders, pixs,
                                bin_start, D, P, A, Dl, ckey, cbox)
 
@@ -300,6 +300,59 @@ def _to_camera(V, R, C, P, A, v):
     if z > Z_NEAR:
         A[v, 0] = P[v, 0] / z
         A[v, 1] = P[v, 1] / z
+
+
+@njit(inline="always", error_model="numpy")
+def _project_cluster(V, R, C, P, A, g, vstart, dstart, dep, vdone):
+    """The vertices of cluster g into the camera frame (_to_camera), unless done in this
+    view: its own range (the vertices it uses first, see face_clusters) and those of the
+    clusters whose ranges hold its others."""
+    for i in range(dstart[g] - 1, dstart[g + 1]):
+        c = g if i < dstart[g] else dep[i]
+        if not vdone[c]:
+            vdone[c] = True
+            for v in range(vstart[c], vstart[c + 1]):
+                _to_camera(V, R, C, P, A, v)
+
+
+@njit(nogil=True, error_model="numpy")
+def cluster_vertices(Fs, cl_start, n_vert):
+    """Per cluster of face_clusters (faces Fs, vertices numbered in order of first use),
+    one int64 array [vstart (G + 1), dstart (G + 1), dep]: cluster g uses first the
+    vertices vstart[g]:vstart[g + 1]; its others lie in the ranges of the (earlier)
+    clusters dep[dstart[g]:dstart[g + 1]], each listed once."""
+    G = cl_start.shape[0] - 1
+    vstart = np.zeros(G + 1, np.int64)
+    for g in range(G):
+        top = vstart[g]
+        for f in range(cl_start[g], cl_start[g + 1]):
+            for e in range(3):
+                top = max(top, Fs[f, e] + 1)
+        vstart[g + 1] = top
+    owner = np.empty(n_vert, np.int64)
+    for g in range(G):
+        for v in range(vstart[g], vstart[g + 1]):
+            owner[v] = g
+    stamp = np.full(G, -1, np.int64)
+    dstart = np.zeros(G + 1, np.int64)
+    dep = np.empty(3 * Fs.shape[0], np.int64)
+    n = 0
+    for g in range(G):
+        for f in range(cl_start[g], cl_start[g + 1]):
+            for e in range(3):
+                v = Fs[f, e]
+                if v < vstart[g]:
+                    c = owner[v]
+                    if stamp[c] != g:
+                        stamp[c] = g
+                        dep[n] = c
+                        n += 1
+        dstart[g + 1] = n
+    out = np.empty(2 * G + 2 + n, np.int64)
+    out[:G + 1] = vstart
+    out[G + 1:2 * G + 2] = dstart
+    out[2 * G + 2:] = dep[:n]
+    return out
 
 
 @njit(inline="always", error_model="numpy")
@@ -383,7 +436,7 @@ def _hidden_by_faces(F, P, A, cl_start, g, grid, gnx, gny, ntx, key, tmax, dirty
 
 
 @njit(error_model="numpy")
-def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, orders, pixs,
+def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, R, C, b, off, grids, starts, orders, pixs,
                bin_start, D, P, A, Dl_all, ckey, cbox):
     """One view's depth map into D[off:] (see depth_maps); P, A, Dl_all, ckey, cbox: work
     arrays. Returns the number of clusters skipped as hidden.
@@ -394,7 +447,6 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
     radius) cannot lower any of them (a face's hit lies in the sphere): it is skipped,
     which gives the same map exactly (a building's far side, mostly). So does a cluster
     outside the pixels' box."""
-    nvert = V.shape[0]
     grid = grids[b]
     gnx, gny = int(grid[4]), int(grid[5])
     ncell = gnx * gny + 1
@@ -408,12 +460,16 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
     ihx, ihy = grid[6], grid[7]
     gx1 = gx0 + grid[2] * grid[4]
     gy1 = gy0 + grid[3] * grid[5]
-    # a few pixels (sample_depths' bins): only the vertices of clusters that are not
-    # skipped are projected, when their faces are reached, and each face tests the few
-    # pixels under its cluster's box (the same numbers)
+    # a few pixels (sample_depths' bins): each face tests the few pixels under its
+    # cluster's box (the same numbers)
     sparse = grid[8] != 0.0
-    for v in range(0 if sparse else nvert):
-        _to_camera(V, R, C, P, A, v)
+    # vertices are projected only for the clusters reached (drawn, or tested with their
+    # faces' box), each range once: vdone[g] = cluster g's own range done in this view
+    ncl0 = cl_r.shape[0]
+    vdone = np.zeros(ncl0, np.bool_)
+    vstart = cl_vert[:ncl0 + 1]
+    dstart = cl_vert[ncl0 + 1:2 * ncl0 + 2]
+    dep = cl_vert[2 * ncl0 + 2:]
     poly = np.empty((4, 3))
     ntx = (gnx + TILE - 1) // TILE
     nty = (gny + TILE - 1) // TILE
@@ -484,6 +540,7 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
                 if not hidden:
                     break
             if not hidden and gi >= ncl:    # facing away: mostly hidden but for the box
+                _project_cluster(V, R, C, P, A, g, vstart, dstart, dep, vdone)
                 hidden = _hidden_by_faces(F, P, A, cl_start, g, grid, gnx, gny, ntx, ckey[g],
                                           tmax, dirty, Dl, start, cbox)
             if hidden:
@@ -507,25 +564,13 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, R, C, b, off, grids, starts, or
             if hidden:
                 n_hidden += 1
                 continue
-            # the cluster's vertices: numbered in order of use, nearly a range
-            vlo = nvert
-            vhi = -1
-            for f in range(cl_start[g], cl_start[g + 1]):
-                for e in range(3):
-                    vlo = min(vlo, F[f, e])
-                    vhi = max(vhi, F[f, e])
-            if vhi - vlo < 6 * (cl_start[g + 1] - cl_start[g]):
-                for v in range(vlo, vhi + 1):
-                    _to_camera(V, R, C, P, A, v)
-            else:
-                for f in range(cl_start[g], cl_start[g + 1]):
-                    for e in range(3):
-                        _to_camera(V, R, C, P, A, F[f, e])
+            _project_cluster(V, R, C, P, A, g, vstart, dstart, dep, vdone)
             # only the pixels under the faces' own box (vertices all in front), if any
             nc = _in_faces_box(F, P, A, cl_start, g, grid, cand, nc)
             if nc == 0:
                 n_hidden += 1
                 continue
+        _project_cluster(V, R, C, P, A, g, vstart, dstart, dep, vdone)
         for f in range(cl_start[g], cl_start[g + 1]):
             # (written out here: as an inlined function of its own it cost an atomic
             # incref/decref pair per array argument and face, 45 % of the time)
@@ -706,7 +751,7 @@ def sq_edge_distances(src, out, g, v, z, f):
 
 
 @njit(nogil=True, error_model="numpy")
-def view_maps_claimed(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bins, grids,
+def view_maps_claimed(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, grids,
                       starts, orders, pixs, bin_start, widths, heights, rel, maps, emap,
                       moff, counter, max_count, done, hidden):
     """Claims views j (fetch_add on ``counter``, shared by the threads that call this) until
@@ -734,7 +779,7 @@ def view_maps_claimed(V, F, cl_start, cl_c, cl_r, cl_n, view_R, view_C, view_bin
         W = widths[j]
         H = heights[j]
         D[:] = np.inf
-        hidden[j] = _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, view_R[j], view_C[j],
+        hidden[j] = _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R[j], view_C[j],
                                view_bins[j], 0, grids, starts, orders, pixs, bin_start, D, P,
                                A, Dl, ckey, cbox)
         Dv = D[:W * H].reshape((H, W))
@@ -887,7 +932,7 @@ def face_clusters(V, F, serial: bool = False):
     """Faces in clusters of CLUSTER, consecutive along a Z-curve of their centroids:
     (vertices in order of first use by those faces (N', 3) float64, the faces in that
     order and numbering (F', 3) int64, cluster starts (G + 1,), centres (G, 3), radii
-    (G,), normal sums (G, 3)).
+    (G,), normal sums (G, 3), each cluster's vertex ranges (cluster_vertices)).
     Cached for the last meshes (a survey's batches of views share them). ``serial``: see
     rasterised_depth_maps."""
     for key, val in _CLUSTERS:
@@ -916,14 +961,14 @@ def face_clusters(V, F, serial: bool = False):
     Fs = np.ascontiguousarray(rank[Fs])
     cl_start = np.r_[np.arange(0, len(Fs), CLUSTER), len(Fs)].astype(np.int64)
     cc, cr, cn = (_spheres_serial if serial else _spheres)(Vs, Fs, cl_start)
-    val = (Vs, Fs, cl_start, cc, cr, cn)
+    val = (Vs, Fs, cl_start, cc, cr, cn, cluster_vertices(Fs, cl_start, len(Vs)))
     _CLUSTERS[:] = _CLUSTERS[-1:] + [((V, F), val)]
     return val
 
 
 def kernel_views(views, V, F, serial: bool = False):
     """What the depth-map kernels take for these views of mesh (V, F): the face clusters
-    (Vs, Fs, cl_start, centres, radii, normal sums: face_clusters), the views' rotations
+    (Vs, Fs, cl_start, centres, radii, normal sums, vertex ranges: face_clusters), the views' rotations
     (n, 3, 3) and centres (n, 3), each view's camera-bin index, and the cameras' packed bins
     (bin_start, grids, starts, orders, pixs)."""
     from .network import unique_cameras
@@ -1006,6 +1051,7 @@ def _cached():
     from .fusion_kernel import _cache_per_module
 
     for fn in (depth_maps, depth_maps_serial, _depth_range, _depth_map, edge_source, _spheres,
+               cluster_vertices,
                _spheres_serial, _sphere, _tile_max, claim_all, sq_edge_distances, _first_use,
                view_maps_claimed):
         _cache_per_module(fn)

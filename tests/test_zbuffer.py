@@ -246,3 +246,26 @@ def test_inside_test_is_the_three_edge_comparisons():
     want = [plain(*map(float, c)) for c in cases]
     assert got == want
     assert 0.05 < np.mean(want) < 0.8
+
+
+@pytest.mark.parametrize("cluster", [1, 5, 64])
+def test_cluster_vertex_ranges_cover_every_vertex_a_cluster_uses(monkeypatch, cluster):
+    """face_clusters' vertex ranges (zbuffer.cluster_vertices), from which the depth maps
+    project only the clusters they reach: the own ranges split the vertices in order, and
+    each cluster's vertices lie in its own range or in those of the earlier clusters it
+    lists (once each)."""
+    monkeypatch.setattr(zbuffer, "CLUSTER", cluster)
+    monkeypatch.setattr(zbuffer, "_CLUSTERS", [])
+    V, F, _ = _dense_box_survey()
+    Vs, Fs, cl_start, _, _, _, cl_vert = zbuffer.face_clusters(V, F)
+    G = len(cl_start) - 1
+    vstart, dstart, dep = cl_vert[:G + 1], cl_vert[G + 1:2 * G + 2], cl_vert[2 * G + 2:]
+    assert vstart[0] == 0 and vstart[-1] == len(Vs) and np.all(np.diff(vstart) >= 0)
+    assert dstart[0] == 0 and dstart[-1] == len(dep)
+    owner = np.repeat(np.arange(G), np.diff(vstart))
+    for g in range(G):
+        used = np.unique(Fs[cl_start[g]:cl_start[g + 1]])
+        listed = dep[dstart[g]:dstart[g + 1]]
+        assert len(set(listed)) == len(listed) and np.all(listed < g)
+        assert set(owner[used]) == {g} | set(listed) or (
+            set(owner[used]) == set(listed) and vstart[g] == vstart[g + 1])
