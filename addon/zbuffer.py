@@ -484,6 +484,18 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, R, C, b, off, grids, s
     for q in range(pcell.shape[0]):      # PixelBins' own binning, the same operations
         pcell[q, 0] = min(max(int((pix[q, 0] - grid[0]) / grid[2]), 0), gnx - 1)
         pcell[q, 1] = min(max(int((pix[q, 1] - grid[1]) / grid[3]), 0), gny - 1)
+    # sparse: the pixels by cell row (byrow[rstart[j]:rstart[j + 1]] in row j), so that a
+    # cluster looks only at the pixels of its box's rows (most boxes hold none)
+    rstart = np.zeros(gny + 1 if sparse else 1, np.int64)
+    for q in range(pcell.shape[0]):
+        rstart[pcell[q, 1] + 1] += 1
+    for j in range(rstart.shape[0] - 1):
+        rstart[j + 1] += rstart[j]
+    byrow = np.empty(pcell.shape[0], np.int64)
+    fill = rstart[:-1].copy()
+    for q in range(pcell.shape[0]):
+        byrow[fill[pcell[q, 1]]] = q
+        fill[pcell[q, 1]] += 1
     for g in range(ncl):
         dx = cl_c[g, 0] - C[0]
         dy = cl_c[g, 1] - C[1]
@@ -553,8 +565,9 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, R, C, b, off, grids, s
                 if cbox[g, 0] >= 0 else (0, gnx - 1, 0, gny - 1)
             nc = 0
             hidden = True       # (occlusion culling per pixel instead of per tile)
-            for q in range(npx):
-                if ci0 <= pcell[q, 0] <= ci1 and cj0 <= pcell[q, 1] <= cj1:
+            for r in range(rstart[max(cj0, 0)], rstart[min(cj1, gny - 1) + 1]):
+                q = byrow[r]
+                if ci0 <= pcell[q, 0] <= ci1:
                     cand[nc, 0] = q
                     cand[nc, 1] = pcell[q, 0]
                     cand[nc, 2] = pcell[q, 1]
