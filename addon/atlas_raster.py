@@ -47,6 +47,19 @@ def face_areas(V, F):
     return out
 
 
+@njit(nogil=True, error_model="numpy")
+def face_centroids(V, F):
+    """(M, D) centroids of triangles F (M, 3) over points V (N, D) float64: (a + b) + c, then
+    / 3, numpy's operations in numpy's order (the same bits). Serial and without the GIL:
+    safe on a background thread beside parallel kernels."""
+    out = np.empty((F.shape[0], V.shape[1]))
+    for f in range(F.shape[0]):
+        a, b, c = F[f, 0], F[f, 1], F[f, 2]
+        for d in range(V.shape[1]):
+            out[f, d] = (V[a, d] + V[b, d] + V[c, d]) / 3
+    return out
+
+
 @njit(parallel=True, error_model="numpy")
 def uv_areas(uv, F):
     """(M,) areas of triangles F (M, 3) in the plane of uv (N, 2), in uv's units squared:
@@ -425,7 +438,7 @@ def scatter_take(lin, idx, table, dst):
 
 for _fn in (_row_counts, _count, _fill, _clear, _claim, _lost, _compact, _normals, face_areas,
             uv_areas, gutter_sources, fill, scatter, put, scatter_take, gutter_apply,
-            viewer_channels, gather_rows):
+            viewer_channels, gather_rows, face_centroids):
     _cache_per_module(_fn)
 del _fn
 

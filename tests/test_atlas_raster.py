@@ -345,3 +345,26 @@ def test_row_counts_are_the_covered_texels_of_each_row_window(shape, r):
     want = np.array([[cov[y, max(x - r, 0):x + r + 1].sum() for x in range(shape[1])]
                      for y in range(shape[0])])
     np.testing.assert_array_equal(_row_counts(cov, r), want)
+
+
+def test_face_centroids_are_numpys_bits():
+    """atlas.face_centroids (compiled for float64 points) against numpy's expression, bit
+    for bit, over 3-D and 2-D points at survey (UTM-sized) and small scales; other inputs
+    (float32, 1-D) take numpy's path and give its dtype."""
+    from addon.atlas import face_centroids
+
+    rng = np.random.default_rng(7)
+    for D, scale in ((3, 1.0), (3, 5e5), (2, 1e-3)):
+        V = rng.normal(size=(500, D)) * scale + scale
+        F = rng.integers(0, 500, size=(2000, 3))
+        want = (V[F[:, 0]] + V[F[:, 1]] + V[F[:, 2]]) / 3
+        got = face_centroids(V, F)
+        assert got.dtype == np.float64
+        np.testing.assert_array_equal(got.view(np.uint64), want.view(np.uint64))
+    V32 = V.astype(np.float32)
+    assert face_centroids(V32, F).dtype == np.float32
+    np.testing.assert_array_equal(face_centroids(V32, F),
+                                  (V32[F[:, 0]] + V32[F[:, 1]] + V32[F[:, 2]]) / 3)
+    u = rng.normal(size=500)
+    np.testing.assert_array_equal(face_centroids(u, F), (u[F[:, 0]] + u[F[:, 1]] + u[F[:, 2]]) / 3)
+    assert face_centroids(V, F[:0]).shape == (0, 2)
