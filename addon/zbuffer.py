@@ -215,16 +215,17 @@ def _raster_few(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, cand, nc, pix, 
 
 
 @njit(parallel=True, error_model="numpy")
-def depth_maps(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off, grids, starts,
-               orders, pixs, bin_start, D, n_blocks, hidden):
+def depth_maps(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off,
+               grids, starts, orders, pixs, bin_start, D, n_blocks, hidden):
     """Depth maps of several views into D (float64, inf-initialised, view k at pix_off[k]).
 
-    ``F`` lists the faces by cluster (see face_clusters): cluster g is F[cl_start[g]:
-    cl_start[g + 1]], within the sphere (cl_c[g], cl_r[g]), mean normal cl_n[g] (only
-    the order of work depends on it). ``view_bins[k]`` selects the
-    view's camera bins; the bins of camera b are grids[b], starts[bin_start[b, 0]:...],
-    orders/pixs[bin_start[b, 1]:...]. Views go in ``n_blocks`` parallel blocks (one per
-    thread). ``hidden[k]`` receives the number of clusters view k skipped as hidden."""
+    ``F`` lists the faces by cluster (see face_clusters): cluster g is
+    F[cl_start[g]:cl_start[g + 1]], within the sphere (cl_c[g], cl_r[g]), mean normal
+    cl_n[g] (only the order of work depends on it), its vertex ranges in cl_vert
+    (cluster_vertices). ``view_bins[k]`` selects the view's camera bins; the bins of camera
+    b are grids[b], starts[bin_start[b, 0]:...], orders/pixs[bin_start[b, 1]:...]. Views go
+    in ``n_blocks`` parallel blocks (one per thread). ``hidden[k]`` receives the number of
+    clusters view k skipped as hidden."""
     nv = view_R.shape[0]
     nblk = max(1, min(nv, n_blocks))
     per = (nv + nblk - 1) // nblk
@@ -235,8 +236,8 @@ def depth_maps(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_b
 
 
 @njit(nogil=True, error_model="numpy")
-def depth_maps_serial(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off,
-                      grids, starts, orders, pixs, bin_start, D, n_blocks, hidden):
+def depth_maps_serial(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins,
+                      pix_off, grids, starts, orders, pixs, bin_start, D, n_blocks, hidden):
     """depth_maps on the calling thread only (``n_blocks`` is ignored), without the GIL and
     without numba's threading layer: safe on a background thread beside parallel kernels.
     The same maps bit for bit."""
@@ -258,8 +259,8 @@ def _raster_work(V, cl_r, bin_start):
 
 
 @njit(nogil=True, error_model="numpy")
-def _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off, grids,
-                 starts, orders, pixs, bin_start, D, hidden, k0, k1):
+def _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off,
+                 grids, starts, orders, pixs, bin_start, D, hidden, k0, k1):
     """Views k0 <= k < k1 of depth_maps, one after the other; their work arrays are
     allocated once (first touches of fresh memory are slow), not per view."""
     P, A, Dl, ckey, cbox = _raster_work(V, cl_r, bin_start)
@@ -436,8 +437,8 @@ def _hidden_by_faces(F, P, A, cl_start, g, grid, gnx, gny, ntx, key, tmax, dirty
 
 
 @njit(error_model="numpy")
-def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, R, C, b, off, grids, starts, orders, pixs,
-               bin_start, D, P, A, Dl_all, ckey, cbox):
+def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, R, C, b, off, grids, starts, orders,
+               pixs, bin_start, D, P, A, Dl_all, ckey, cbox):
     """One view's depth map into D[off:] (see depth_maps); P, A, Dl_all, ckey, cbox: work
     arrays. Returns the number of clusters skipped as hidden.
 
@@ -764,8 +765,8 @@ def sq_edge_distances(src, out, g, v, z, f):
 
 
 @njit(nogil=True, error_model="numpy")
-def view_maps_claimed(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, grids,
-                      starts, orders, pixs, bin_start, widths, heights, rel, maps, emap,
+def view_maps_claimed(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins,
+                      grids, starts, orders, pixs, bin_start, widths, heights, rel, maps, emap,
                       moff, counter, max_count, done, hidden):
     """Claims views j (fetch_add on ``counter``, shared by the threads that call this) until
     none is left or ``max_count`` were done here, and for each computes what depth_maps,
@@ -981,9 +982,9 @@ def face_clusters(V, F, serial: bool = False):
 
 def kernel_views(views, V, F, serial: bool = False):
     """What the depth-map kernels take for these views of mesh (V, F): the face clusters
-    (Vs, Fs, cl_start, centres, radii, normal sums, vertex ranges: face_clusters), the views' rotations
-    (n, 3, 3) and centres (n, 3), each view's camera-bin index, and the cameras' packed bins
-    (bin_start, grids, starts, orders, pixs)."""
+    (Vs, Fs, cl_start, centres, radii, normal sums, vertex ranges: face_clusters), the views'
+    rotations (n, 3, 3) and centres (n, 3), each view's camera-bin index, and the cameras'
+    packed bins (bin_start, grids, starts, orders, pixs)."""
     from .network import unique_cameras
 
     cams, view_bins = unique_cameras(views)
