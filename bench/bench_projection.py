@@ -5,9 +5,10 @@
 Workload (made once into bench/data/): 200 images of 640 x 512 (OPENCV lens) on rings around
 the synthetic building of addon.synthetic_thermal, whose box is triangulated irregularly
 (jittered grid lines, random diagonals) into about 1.08 M triangles, a 4096² atlas. Prints
-the time of each stage (from report.json's timings), the total, and the peak resident memory
-of the child process that ran the job. The peer figure (MeshLab's raster texturing via
-pymeshlab, 8-bit, same kind of workload on this machine): 29 s wall, 1.7 GB.
+the time of each stage (from report.json's timings), the total, the peak resident memory of
+the child process that ran the job, and its CPU time (user, system) and minor page faults.
+The peer figure (MeshLab's raster texturing via pymeshlab, 8-bit, same kind of workload on
+this machine): 29 s wall, 1.7 GB.
 """
 
 from __future__ import annotations
@@ -79,17 +80,22 @@ def main(argv=None) -> int:
     t = time.perf_counter()
     r = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    peak = ru.ru_maxrss / 1024
     line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT=")]
     if r.returncode or not line:
         print(r.stdout[-3000:], r.stderr[-3000:], file=sys.stderr)
         return 1
     out = json.loads(line[0][7:])
     print(f"{out['faces']} faces, {a.images} images 640x512, {a.size}^2 atlas: "
-          f"job {out['wall']:.1f} s, process {wall:.1f} s, peak RSS {peak:.0f} MB, "
+          f"job {out['wall']:.1f} s, process {wall:.1f} s, peak RSS {peak:.0f} MiB, "
           f"coverage {out['coverage']['fraction'] * 100:.1f} %")
     for k, v in out["timings"].items():
         print(f"  {k:36s} {v:7.2f} s")
+    # the whole child process (imports and loading too): on this VM first touches of memory
+    # are costly, so the system time and the page faults are worth watching
+    print(f"  process CPU: user {ru.ru_utime:.1f} s, system {ru.ru_stime:.1f} s, "
+          f"{ru.ru_minflt} minor page faults")
     return 0
 
 
