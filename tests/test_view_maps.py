@@ -200,8 +200,8 @@ def test_claimed_view_maps_are_the_fusion_path_bits(survey):
         counts = []
 
         def run():
-            counts.append(zbuffer.view_maps_claimed(*pf._args, counter, len(views), done,
-                                                    np.zeros(len(views), np.int64)))
+            counts.append(zbuffer.view_maps_claimed(
+                *pf._args, (counter, np.int64(len(views)), done, np.zeros(len(views), np.int64))))
 
         threads = [threading.Thread(target=run) for _ in range(n_threads)]
         for t in threads:

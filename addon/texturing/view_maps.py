@@ -35,6 +35,7 @@ import numpy as np
 from ..compute.parallel import thread_count
 from .fusion import pack_depth, pack_image, view_arrays
 from .zbuffer import (
+    ViewPoses,
     can_rasterise,
     claim_all,
     edge_distances,
@@ -157,19 +158,20 @@ class MapPrefetch:
             return
         prepare(fast, self._V, self._F, serial=True)
         mesh, R, C, view_bins, packed = kernel_views(fast, self._V, self._F, True)
+        off = np.ascontiguousarray(self.group.off[self._fast], dtype=np.int64)
         self._args = (
-            *mesh, R, C, view_bins, *packed[1:], packed[0],
-            np.array([v.camera.width for v in fast], np.int64),
-            np.array([v.camera.height for v in fast], np.int64), self._rel,
-            self.group.maps, self.group.emap,
-            np.ascontiguousarray(self.group.off[self._fast], dtype=np.int64))
+            mesh, ViewPoses(R, C, view_bins, off), packed,
+            (np.array([v.camera.width for v in fast], np.int64),
+             np.array([v.camera.height for v in fast], np.int64)), self._rel,
+            (self.group.maps, self.group.emap))
 
     def _run(self, max_count: int) -> int:
         """Claims and does up to max_count views on this thread (no GIL meanwhile)."""
         if self._args is None or self._stop or self._error is not None:
             return 0
-        return int(view_maps_claimed(*self._args, self._counter, max_count, self._done,
-                                     np.zeros(len(self._fast), np.int64)))
+        return int(view_maps_claimed(*self._args, (self._counter, np.int64(max_count),
+                                                   self._done,
+                                                   np.zeros(len(self._fast), np.int64))))
 
     def _work(self, first: bool) -> None:
         try:

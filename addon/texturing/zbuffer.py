@@ -30,6 +30,7 @@ the interpreter while the job's thread runs GIL-holding libraries (xatlas, Embre
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -153,13 +154,16 @@ def _inside(ax, ay, bx, by, cx, cy, s, px, py):
 
 
 @njit(inline="always", error_model="numpy")
-def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl, P, ia, ib,
-                ic, lazy):
-    """Rasterise one projected triangle (a, b, c in normalised coordinates) whose plane in
-    the camera frame is n · P = dc into the cell-ordered depth buffer Dl. With ``lazy`` the
-    plane is not given but computed, at the first pixel inside, from camera-frame vertices
-    P[ia], P[ib], P[ic] (most small triangles cover no pixel centre). Indices are unsigned
-    where they can be (numba adds negative-index wrap-around code to signed ones)."""
+def _raster_tri(tri, plane, grid, start, pix, Dl, P, corners, lazy):
+    """Rasterise one projected triangle (``tri`` = ax, ay, bx, by, cx, cy in normalised
+    coordinates) whose plane in the camera frame is n · P = dc (``plane`` = nx, ny, nz, dc)
+    into the cell-ordered depth buffer Dl. With ``lazy`` the plane is not given but
+    computed, at the first pixel inside, from camera-frame vertices P[ia], P[ib], P[ic]
+    (``corners``; most small triangles cover no pixel centre). Indices are unsigned where
+    they can be (numba adds negative-index wrap-around code to signed ones)."""
+    ax, ay, bx, by, cx, cy = tri
+    nx_, ny_, nz_, dc = plane
+    ia, ib, ic = corners
     area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
     if area == 0.0:
         return
@@ -190,12 +194,14 @@ def _raster_tri(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, start, pix, Dl,
 
 
 @njit(inline="always", error_model="numpy")
-def _raster_few(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, cand, nc, pix, Dl, P, ia,
-                ib, ic, lazy):
+def _raster_few(tri, plane, grid, cand, nc, pix, Dl, P, corners, lazy):
     """_raster_tri over the pixels listed in cand[:nc] (rows: pixel q, its cell column and
     row) instead of the cell runs: the same pixels are tested (those whose cell is under the
     triangle's box) with the same arithmetic, so Dl gets the same values. For a few
     scattered pixels (sample_depths), where each cell run would be a cache miss."""
+    ax, ay, bx, by, cx, cy = tri
+    nx_, ny_, nz_, dc = plane
+    ia, ib, ic = corners
     area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
     if area == 0.0:
         return
@@ -218,29 +224,37 @@ def _raster_few(ax, ay, bx, by, cx, cy, nx_, ny_, nz_, dc, grid, cand, nc, pix, 
             Dl[q] = t
 
 
-def depth_maps(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off,
-               grids, starts, orders, pixs, bin_start, D, n_blocks, hidden):
-    """Depth maps of several views into D (float64, inf-initialised, view k at pix_off[k]).
+#: The mesh as the depth-map kernels take it (face_clusters): vertices in order of first use
+#: (N, 3) float64, faces by cluster (F, 3) int64, cluster starts (G + 1,), bounding-sphere
+#: centres (G, 3) and radii (G,), normal sums (G, 3), vertex ranges (cluster_vertices).
+Clusters = namedtuple("Clusters", "V F start centre radius normal vert")
+#: The cameras' pixel bins concatenated (_packed_bins): per camera b, bin_start[b] = (start
+#: of its cells in ``starts``, of its pixels in ``orders``/``pixs``, pixel count); grids[b].
+CameraBins = namedtuple("CameraBins", "bin_start grids starts orders pixs")
+#: The views: rotations (n, 3, 3), centres (n, 3), camera-bin index (n,), and where each
+#: view's pixels start in the output (n,).
+ViewPoses = namedtuple("ViewPoses", "R C bins off")
 
-    ``F`` lists the faces by cluster (see face_clusters): cluster g is
-    F[cl_start[g]:cl_start[g + 1]], within the sphere (cl_c[g], cl_r[g]), mean normal
-    cl_n[g] (only the order of work depends on it), its vertex ranges in cl_vert
-    (cluster_vertices). ``view_bins[k]`` selects the view's camera bins; the bins of camera
+
+def depth_maps(mesh: Clusters, views: ViewPoses, bins: CameraBins, D, n_blocks, hidden):
+    """Depth maps of several views into D (float64, inf-initialised, view k at views.off[k]).
+
+    ``mesh.F`` lists the faces by cluster (see face_clusters): cluster g is
+    F[start[g]:start[g + 1]], within the sphere (centre[g], radius[g]), mean normal
+    normal[g] (only the order of work depends on it), its vertex ranges in ``vert``
+    (cluster_vertices). ``views.bins[k]`` selects the view's camera bins; the bins of camera
     b are grids[b], starts[bin_start[b, 0]:...], orders/pixs[bin_start[b, 1]:...]. Views go
     in ``n_blocks`` blocks of consecutive views on addon.compute.parallel's threads. ``hidden[k]``
     receives the number of clusters view k skipped as hidden."""
-    parallel.run_ranges(_depth_range, view_R.shape[0], V, F, cl_start, cl_c, cl_r, cl_n,
-                        cl_vert, view_R, view_C, view_bins, pix_off, grids, starts, orders,
-                        pixs, bin_start, D, hidden, parts=max(1, int(n_blocks)))
+    parallel.run_ranges(_depth_range, views.R.shape[0], Clusters(*mesh), ViewPoses(*views),
+                        CameraBins(*bins), D, hidden, parts=max(1, int(n_blocks)))
 
 
 @njit(nogil=True, error_model="numpy")
-def depth_maps_serial(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins,
-                      pix_off, grids, starts, orders, pixs, bin_start, D, n_blocks, hidden):
+def depth_maps_serial(mesh, views, bins, D, n_blocks, hidden):
     """depth_maps on the calling thread only (``n_blocks`` is ignored), without the GIL:
     for a background thread beside the parallel kernels. The same maps bit for bit."""
-    _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off,
-                 grids, starts, orders, pixs, bin_start, D, hidden, 0, view_R.shape[0])
+    _depth_range(mesh, views, bins, D, hidden, 0, views.R.shape[0])
 
 
 @njit(inline="always", error_model="numpy")
@@ -257,15 +271,13 @@ def _raster_work(V, cl_r, bin_start):
 
 
 @njit(nogil=True, error_model="numpy")
-def _depth_range(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins, pix_off,
-                 grids, starts, orders, pixs, bin_start, D, hidden, k0, k1):
+def _depth_range(mesh, views, bins, D, hidden, k0, k1):
     """Views k0 <= k < k1 of depth_maps, one after the other; their work arrays are
     allocated once (first touches of fresh memory are slow), not per view."""
-    P, A, Dl, ckey, cbox = _raster_work(V, cl_r, bin_start)
+    work = _raster_work(mesh.V, mesh.radius, bins.bin_start)
     for k in range(k0, k1):
-        hidden[k] = _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R[k], view_C[k],
-                               view_bins[k], pix_off[k], grids, starts, orders, pixs,
-                               bin_start, D, P, A, Dl, ckey, cbox)
+        hidden[k] = _depth_map(mesh, views.R[k], views.C[k], views.bins[k], views.off[k], bins,
+                               D, work)
 
 
 TILE = 8        # cells per side of the occlusion tiles
@@ -397,15 +409,17 @@ def _in_faces_box(F, P, A, cl_start, g, grid, cand, nc):
 
 
 @njit(nogil=True, error_model="numpy")
-def _hidden_by_faces(F, P, A, cl_start, g, grid, gnx, gny, ntx, key, tmax, dirty, Dl, start,
-                     cbox):
+def _hidden_by_faces(faces, g, grid, key, tiles, cbox):
     """The occlusion test of cluster g again with its faces' own box (their projected
     vertices, when all are in front: a sphere's box is several times larger, and near a
     silhouette it reaches tiles of sky that nothing hides) and their nearest possible hit
     (the smallest vertex z: a hit's distance along its unit ray is at least its z). True
     when every tile under that box already holds depths at most that near, so that no face
     of the cluster can lower one. Otherwise cbox[g] becomes that box's tiles (fewer tiles
-    to mark for recomputation after drawing)."""
+    to mark for recomputation after drawing). ``faces`` = (F, P, A, cl_start) as _draw's;
+    ``tiles`` = (tmax, dirty, Dl, start, gnx, gny, ntx) as _depth_map's."""
+    F, P, A, cl_start = faces
+    tmax, dirty, Dl, start, gnx, gny, ntx = tiles
     ok, i0, i1, j0, j1, zmin = _faces_box(F, P, A, cl_start, g, grid)
     if not ok:
         return False
@@ -512,9 +526,8 @@ def _draw(F, P, A, f0, f1, grid, start, pix, Dl, poly):
             nx_, ny_, nz_, dc = _plane(P, a, bb, c)     # of the triangle, camera frame
             m = _clip_near(P, a, bb, c, poly)
         for q in range(1, m - 1):
-            ax_, ay_, bx_, by_, cx_, cy_ = _fan_triangle(P, A, a, bb, c, front, poly, q)
-            _raster_tri(ax_, ay_, bx_, by_, cx_, cy_, nx_, ny_, nz_, dc, grid, start, pix, Dl,
-                        P, a, bb, c, front)
+            _raster_tri(_fan_triangle(P, A, a, bb, c, front, poly, q), (nx_, ny_, nz_, dc),
+                        grid, start, pix, Dl, P, (a, bb, c), front)
 
 
 @njit(nogil=True, error_model="numpy")
@@ -533,22 +546,22 @@ def _draw_few(F, P, A, f0, f1, grid, cand, nc, pix, Dl, poly):
             nx_, ny_, nz_, dc = _plane(P, a, bb, c)
             m = _clip_near(P, a, bb, c, poly)
         for q in range(1, m - 1):
-            ax_, ay_, bx_, by_, cx_, cy_ = _fan_triangle(P, A, a, bb, c, front, poly, q)
-            _raster_few(ax_, ay_, bx_, by_, cx_, cy_, nx_, ny_, nz_, dc, grid, cand, nc, pix,
-                        Dl, P, a, bb, c, front)
+            _raster_few(_fan_triangle(P, A, a, bb, c, front, poly, q), (nx_, ny_, nz_, dc),
+                        grid, cand, nc, pix, Dl, P, (a, bb, c), front)
 
 @njit(nogil=True, error_model="numpy")
-def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, R, C, b, off, grids, starts, orders,
-               pixs, bin_start, D, P, A, Dl_all, ckey, cbox):
-    """One view's depth map into D[off:] (see depth_maps); P, A, Dl_all, ckey, cbox: work
-    arrays. Returns the number of clusters skipped as hidden.
+def _depth_map(mesh, R, C, b, off, bins, D, work):
+    """One view's depth map into D[off:] (see depth_maps); ``work`` = (P, A, Dl, ckey, cbox):
+    _raster_work's arrays. Returns the number of clusters skipped as hidden.
 
     Clusters facing the camera (their mean normal) go first. A cluster whose bounding
-    sphere projects onto
-    tiles whose pixels all already hold a depth <= its nearest distance (|centre - C| -
-    radius) cannot lower any of them (a face's hit lies in the sphere): it is skipped,
-    which gives the same map exactly (a building's far side, mostly). So does a cluster
-    outside the pixels' box."""
+    sphere projects onto tiles whose pixels all already hold a depth <= its nearest
+    distance (|centre - C| - radius) cannot lower any of them (a face's hit lies in the
+    sphere): it is skipped, which gives the same map exactly (a building's far side,
+    mostly). So does a cluster outside the pixels' box."""
+    V, F, cl_start, cl_c, cl_r, cl_n, cl_vert = mesh
+    bin_start, grids, starts, orders, pixs = bins
+    P, A, Dl_all, ckey, cbox = work
     grid = grids[b]
     gnx, gny = int(grid[4]), int(grid[5])
     ncell = gnx * gny + 1
@@ -558,76 +571,27 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, R, C, b, off, grids, s
     pix = pixs[bin_start[b, 1]:bin_start[b, 1] + npx]
     Dl = Dl_all[:npx]
     Dl[:] = np.inf
-    gx0, gy0 = grid[0], grid[1]
-    ihx, ihy = grid[6], grid[7]
     # a few pixels (sample_depths' bins): each face tests the few pixels under its
     # cluster's box (the same numbers)
     sparse = grid[8] != 0.0
     # vertices are projected only for the clusters reached (drawn, or tested with their
     # faces' box), each range once: vdone[g] = cluster g's own range done in this view
-    ncl0 = cl_r.shape[0]
-    vdone = np.zeros(ncl0, np.bool_)
-    vstart = cl_vert[:ncl0 + 1]
-    dstart = cl_vert[ncl0 + 1:2 * ncl0 + 2]
-    dep = cl_vert[2 * ncl0 + 2:]
+    ncl = cl_r.shape[0]
+    vdone = np.zeros(ncl, np.bool_)
+    vstart = cl_vert[:ncl + 1]
+    dstart = cl_vert[ncl + 1:2 * ncl + 2]
+    dep = cl_vert[2 * ncl + 2:]
     poly = np.empty((4, 3))
     ntx = (gnx + TILE - 1) // TILE
     nty = (gny + TILE - 1) // TILE
     tmax = np.full(ntx * nty, np.inf)        # per tile: an upper bound of its depths
     dirty = np.zeros(ntx * nty, np.bool_)    # tmax to be recomputed
-    # --- clusters: the pixel tiles their sphere may cover (cbox, -1: no culling), order
-    ncl = cl_r.shape[0]
-    ccell = np.empty((ncl if sparse else 0, 4), np.int64)    # sparse: cbox in cells
+    tiles = (tmax, dirty, Dl, start, gnx, gny, ntx)
+    faces = (F, P, A, cl_start)
     cand = np.empty((npx if sparse else 0, 3), np.int64)      # sparse: pixel, cell i, j
     nc = np.int64(0)     # (a literal 0 compiled its callees twice)
-    pcell = np.empty((npx if sparse else 0, 2), np.int64)     # sparse: each pixel's cell
-    for q in range(pcell.shape[0]):      # PixelBins' own binning, the same operations
-        pcell[q, 0] = min(max(int((pix[q, 0] - grid[0]) / grid[2]), 0), gnx - 1)
-        pcell[q, 1] = min(max(int((pix[q, 1] - grid[1]) / grid[3]), 0), gny - 1)
-    # sparse: the pixels by cell row (byrow[rstart[j]:rstart[j + 1]] in row j), so that a
-    # cluster looks only at the pixels of its box's rows (most boxes hold none)
-    rstart = np.zeros(gny + 1 if sparse else 1, np.int64)
-    for q in range(pcell.shape[0]):
-        rstart[pcell[q, 1] + 1] += 1
-    for j in range(rstart.shape[0] - 1):
-        rstart[j + 1] += rstart[j]
-    byrow = np.empty(pcell.shape[0], np.int64)
-    fill = rstart[:-1].copy()
-    for q in range(pcell.shape[0]):
-        byrow[fill[pcell[q, 1]]] = q
-        fill[pcell[q, 1]] += 1
-    for g in range(ncl):
-        dx = cl_c[g, 0] - C[0]
-        dy = cl_c[g, 1] - C[1]
-        dz = cl_c[g, 2] - C[2]
-        r = cl_r[g]
-        ckey[g] = math.sqrt(dx * dx + dy * dy + dz * dz) - r     # nearest possible hit
-        zc = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
-        cbox[g, 0] = -1
-        if zc - r > max(Z_NEAR, 1e-6 * r):
-            xc = R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz
-            yc = R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz
-            a = xc / zc
-            bn = yc / zc
-            # |x/z - xc/zc| <= r (1 + |xc/zc|) / (zc - r) for every point of the sphere
-            sl = r * (1.0 + max(abs(a), abs(bn))) / (zc - r)
-            i0 = int(math.floor((a - sl - gx0) * ihx - 1e-7))
-            i1 = int(math.floor((a + sl - gx0) * ihx + 1e-7))
-            j0 = int(math.floor((bn - sl - gy0) * ihy - 1e-7))
-            j1 = int(math.floor((bn + sl - gy0) * ihy + 1e-7))
-            if i1 < 0 or j1 < 0 or i0 >= gnx or j0 >= gny:
-                ckey[g] = np.inf                  # projects outside the pixels: skip
-                cbox[g, 0] = -2
-                continue
-            cbox[g, 0] = max(i0, 0) // TILE
-            cbox[g, 1] = min(i1, gnx - 1) // TILE
-            cbox[g, 2] = max(j0, 0) // TILE
-            cbox[g, 3] = min(j1, gny - 1) // TILE
-            if sparse:
-                ccell[g, 0] = max(i0, 0)
-                ccell[g, 1] = min(i1, gnx - 1)
-                ccell[g, 2] = max(j0, 0)
-                ccell[g, 3] = min(j1, gny - 1)
+    pcell, rstart, byrow = _pixel_rows(pix, grid, sparse)
+    ccell = _cluster_boxes(cl_c, cl_r, R, C, grid, ckey, cbox, sparse)
     n_hidden = 0
     # two sweeps in storage order (a sort by distance scattered the vertex reads and cost
     # more than it saved): clusters facing the camera first, then the others, mostly
@@ -653,8 +617,7 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, R, C, b, off, grids, s
                     break
             if not hidden and gi >= ncl:    # facing away: mostly hidden but for the box
                 _project_cluster(V, R, C, P, A, g, vstart, dstart, dep, vdone)
-                hidden = _hidden_by_faces(F, P, A, cl_start, g, grid, gnx, gny, ntx, ckey[g],
-                                          tmax, dirty, Dl, start, cbox)
+                hidden = _hidden_by_faces(faces, g, grid, ckey[g], tiles, cbox)
             if hidden:
                 n_hidden += 1
                 continue
@@ -697,6 +660,78 @@ def _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, R, C, b, off, grids, s
     for q in range(npx):
         D[off + order[q]] = Dl[q]
     return n_hidden
+
+
+@njit(nogil=True, error_model="numpy")
+def _pixel_rows(pix, grid, sparse):
+    """sparse (a few pixels, sample_depths' bins): each pixel's cell (pcell (npx, 2), as
+    PixelBins bins them, the same operations) and the pixels by cell row (byrow[rstart[j]:
+    rstart[j + 1]] in row j), so that a cluster looks only at the pixels of its box's rows
+    (most boxes hold none). Empty arrays otherwise."""
+    gnx, gny = int(grid[4]), int(grid[5])
+    npx = pix.shape[0]
+    pcell = np.empty((npx if sparse else 0, 2), np.int64)
+    for q in range(pcell.shape[0]):
+        pcell[q, 0] = min(max(int((pix[q, 0] - grid[0]) / grid[2]), 0), gnx - 1)
+        pcell[q, 1] = min(max(int((pix[q, 1] - grid[1]) / grid[3]), 0), gny - 1)
+    rstart = np.zeros(gny + 1 if sparse else 1, np.int64)
+    for q in range(pcell.shape[0]):
+        rstart[pcell[q, 1] + 1] += 1
+    for j in range(rstart.shape[0] - 1):
+        rstart[j + 1] += rstart[j]
+    byrow = np.empty(pcell.shape[0], np.int64)
+    fill = rstart[:-1].copy()
+    for q in range(pcell.shape[0]):
+        byrow[fill[pcell[q, 1]]] = q
+        fill[pcell[q, 1]] += 1
+    return pcell, rstart, byrow
+
+
+@njit(nogil=True, error_model="numpy")
+def _cluster_boxes(cl_c, cl_r, R, C, grid, ckey, cbox, sparse):
+    """Per cluster g in this view (camera R, C): ckey[g] = its nearest possible hit
+    (|centre - C| - radius; inf when it projects outside the pixels), cbox[g] = the pixel
+    tiles its sphere may cover (i0, i1, j0, j1; -1 in cbox[g, 0]: no culling, the sphere
+    reaches behind the clipping plane; -2: outside the pixels, skipped). Returns the same
+    boxes in cells (sparse only; else an empty array)."""
+    gnx, gny = int(grid[4]), int(grid[5])
+    gx0, gy0 = grid[0], grid[1]
+    ihx, ihy = grid[6], grid[7]
+    ncl = cl_r.shape[0]
+    ccell = np.empty((ncl if sparse else 0, 4), np.int64)
+    for g in range(ncl):
+        dx = cl_c[g, 0] - C[0]
+        dy = cl_c[g, 1] - C[1]
+        dz = cl_c[g, 2] - C[2]
+        r = cl_r[g]
+        ckey[g] = math.sqrt(dx * dx + dy * dy + dz * dz) - r     # nearest possible hit
+        zc = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
+        cbox[g, 0] = -1
+        if zc - r > max(Z_NEAR, 1e-6 * r):
+            xc = R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz
+            yc = R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz
+            a = xc / zc
+            bn = yc / zc
+            # |x/z - xc/zc| <= r (1 + |xc/zc|) / (zc - r) for every point of the sphere
+            sl = r * (1.0 + max(abs(a), abs(bn))) / (zc - r)
+            i0 = int(math.floor((a - sl - gx0) * ihx - 1e-7))
+            i1 = int(math.floor((a + sl - gx0) * ihx + 1e-7))
+            j0 = int(math.floor((bn - sl - gy0) * ihy - 1e-7))
+            j1 = int(math.floor((bn + sl - gy0) * ihy + 1e-7))
+            if i1 < 0 or j1 < 0 or i0 >= gnx or j0 >= gny:
+                ckey[g] = np.inf                  # projects outside the pixels: skip
+                cbox[g, 0] = -2
+                continue
+            cbox[g, 0] = max(i0, 0) // TILE
+            cbox[g, 1] = min(i1, gnx - 1) // TILE
+            cbox[g, 2] = max(j0, 0) // TILE
+            cbox[g, 3] = min(j1, gny - 1) // TILE
+            if sparse:
+                ccell[g, 0] = max(i0, 0)
+                ccell[g, 1] = min(i1, gnx - 1)
+                ccell[g, 2] = max(j0, 0)
+                ccell[g, 3] = min(j1, gny - 1)
+    return ccell
 
 
 @njit(nogil=True, error_model="numpy")
@@ -810,22 +845,27 @@ def sq_edge_distances(src, out, g, v, z, f):
 
 
 @njit(nogil=True, error_model="numpy")
-def view_maps_claimed(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C, view_bins,
-                      grids, starts, orders, pixs, bin_start, widths, heights, rel, maps, emap,
-                      moff, counter, max_count, done, hidden):
+def view_maps_claimed(mesh, views, bins, sizes, rel, out, claim):
     """Claims views j (fetch_add on ``counter``, shared by the threads that call this) until
     none is left or ``max_count`` were done here, and for each computes what depth_maps,
-    edge_distances and addon.texturing.fusion.pack_depth give, bit for bit: maps[moff[j] + p,
-    1] = the depth (float32 m), emap[moff[j] + p] = the squared depth-edge distance (px²,
-    uint16, clipped at EDGE_CLIP), p row-major in the view's widths[j] x heights[j]
-    pixels; then done[j] = 1. Returns how many views it did. No GIL, no threading layer."""
-    nv = view_R.shape[0]
-    P, A, Dl, ckey, cbox = _raster_work(V, cl_r, bin_start)
-    npx_max = Dl.shape[0]
+    edge_distances and addon.texturing.fusion.pack_depth give, bit for bit.
+
+    ``mesh``, ``views``, ``bins``: as depth_maps (views.off[j]: where view j starts in
+    ``out``); ``sizes`` = (widths, heights) per view; ``out`` = (maps, emap): maps[off[j] + p,
+    1] = the depth (float32 m), emap[off[j] + p] = the squared depth-edge distance (px²,
+    uint16, clipped at EDGE_CLIP), p row-major in the view's W x H pixels; ``claim`` =
+    (counter, max_count, done, hidden): done[j] = 1 once view j is written, hidden[j] as
+    depth_maps. Returns how many views it did. No GIL, no threading layer."""
+    widths, heights = sizes
+    maps, emap = out
+    counter, max_count, done, hidden = claim
+    nv = views.R.shape[0]
+    work = _raster_work(mesh.V, mesh.radius, bins.bin_start)
+    npx_max = work[2].shape[0]
     Wm = max(widths.max(), 1) if nv else 1
     Hm = max(heights.max(), 1) if nv else 1
     D = np.empty(max(Wm * Hm, npx_max))
-    out = np.empty(Wm * Hm, np.int64)
+    sq = np.empty(Wm * Hm, np.int64)
     g = np.empty(Wm * Hm, np.int64)
     v = np.empty(Wm, np.int64)
     z = np.empty(Wm + 1)
@@ -838,18 +878,16 @@ def view_maps_claimed(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R, view_C,
         W = widths[j]
         H = heights[j]
         D[:] = np.inf
-        hidden[j] = _depth_map(V, F, cl_start, cl_c, cl_r, cl_n, cl_vert, view_R[j], view_C[j],
-                               view_bins[j], np.int64(0), grids, starts, orders, pixs,
-                               bin_start, D, P,
-                               A, Dl, ckey, cbox)
+        hidden[j] = _depth_map(mesh, views.R[j], views.C[j], views.bins[j], np.int64(0), bins,
+                               D, work)
         Dv = D[:W * H].reshape((H, W))
         src = edge_source(Dv, rel)
-        o2 = out[:W * H].reshape((H, W))
+        o2 = sq[:W * H].reshape((H, W))
         sq_edge_distances(src, o2, g[:W * H].reshape((H, W)), v, z, f)
-        base = moff[j]
+        base = views.off[j]
         for p in range(W * H):
             maps[base + p, 1] = D[p]
-            q = out[p]
+            q = sq[p]
             emap[base + p] = EDGE_CLIP if q >= EDGE_CLIP else q
         done[j] = 1
         n += 1
@@ -880,7 +918,7 @@ _PACKED: dict = {}
 
 def _packed_bins(cams, pixels=None):
     """The bins of several cameras concatenated for the kernel (cached: batches of views
-    of one survey share them): (bin_start, grids, starts, orders, pixs). ``pixels``: per
+    of one survey share them): CameraBins. ``pixels``: per
     camera, the row-major indices of the only pixels to bin (sample_depths)."""
     subs = None if pixels is None else tuple(tuple(int(p) for p in np.asarray(px).ravel())
                                              for px in pixels)
@@ -895,9 +933,10 @@ def _packed_bins(cams, pixels=None):
         bin_start[i] = (s0, s1, len(b.order))
         s0 += len(b.start)
         s1 += len(b.order)
-    packed = (bin_start, np.stack([b.grid for b in bins]),
-              np.concatenate([b.start for b in bins]), np.concatenate([b.order for b in bins]),
-              np.concatenate([b.pix for b in bins]))
+    packed = CameraBins(bin_start, np.stack([b.grid for b in bins]),
+                        np.concatenate([b.start for b in bins]),
+                        np.concatenate([b.order for b in bins]),
+                        np.concatenate([b.pix for b in bins]))
     if len(_PACKED) > 4:
         _PACKED.clear()
     _PACKED[key] = (list(cams), packed)
@@ -980,8 +1019,8 @@ def _first_use(idx, n):
 
 
 def face_clusters(V, F, serial: bool = False):
-    """Faces in clusters of CLUSTER, consecutive along a Z-curve of their centroids:
-    (vertices in order of first use by those faces (N', 3) float64, the faces in that
+    """Faces in clusters of CLUSTER, consecutive along a Z-curve of their centroids, as
+    Clusters: (vertices in order of first use by those faces (N', 3) float64, the faces in that
     order and numbering (F', 3) int64, cluster starts (G + 1,), centres (G, 3), radii
     (G,), normal sums (G, 3), each cluster's vertex ranges (cluster_vertices)).
     Cached for the last meshes (a survey's batches of views share them). ``serial``: see
@@ -1007,16 +1046,15 @@ def face_clusters(V, F, serial: bool = False):
     Fs = np.ascontiguousarray(rank[Fs])
     cl_start = np.r_[np.arange(0, len(Fs), CLUSTER), len(Fs)].astype(np.int64)
     cc, cr, cn = _spheres(Vs, Fs, cl_start, serial)
-    val = (Vs, Fs, cl_start, cc, cr, cn, cluster_vertices(Fs, cl_start, len(Vs)))
+    val = Clusters(Vs, Fs, cl_start, cc, cr, cn, cluster_vertices(Fs, cl_start, len(Vs)))
     _CLUSTERS[:] = _CLUSTERS[-1:] + [((V, F), val)]
     return val
 
 
 def kernel_views(views, V, F, serial: bool = False):
     """What the depth-map kernels take for these views of mesh (V, F): the face clusters
-    (Vs, Fs, cl_start, centres, radii, normal sums, vertex ranges: face_clusters), the views'
-    rotations (n, 3, 3) and centres (n, 3), each view's camera-bin index, and the cameras'
-    packed bins (bin_start, grids, starts, orders, pixs)."""
+    (Clusters), the views' rotations (n, 3, 3) and centres (n, 3), each view's camera-bin
+    index, and the cameras' packed bins (CameraBins)."""
     cams, view_bins = unique_cameras(views)
     return (face_clusters(V, F, serial),
             np.ascontiguousarray([v.R for v in views], dtype=np.float64).reshape(-1, 3, 3),
@@ -1038,10 +1076,10 @@ def rasterised_depth_maps(views, V, F, stats: dict | None = None,
     D = np.full(int(sum(sizes)), np.inf)
     hidden = np.zeros(len(views), np.int64)
     kernel = depth_maps_serial if serial else depth_maps
-    kernel(*mesh, R, C, view_bins, off, *packed[1:], packed[0], D,
+    kernel(mesh, ViewPoses(R, C, view_bins, off), packed, D,
            1 if serial else parallel.thread_count(), hidden)
     if stats is not None:
-        stats["clusters"] = len(mesh[4])
+        stats["clusters"] = len(mesh.radius)
         stats["hidden"] = hidden
     return [D[o:o + n].reshape(v.camera.height, v.camera.width)
             for o, n, v in zip(off, sizes, views)]
@@ -1069,7 +1107,7 @@ def sample_depths(views, V, F, pixels_of, serial: bool = False) -> list[np.ndarr
     D = np.full(int(sum(sizes)), np.inf)
     hidden = np.zeros(len(views), np.int64)
     kernel = depth_maps_serial if serial else depth_maps
-    kernel(*mesh, R, C, np.array(view_bins, np.int64), off, *packed[1:], packed[0], D,
+    kernel(mesh, ViewPoses(R, C, np.array(view_bins, np.int64), off), packed, D,
            1 if serial else parallel.thread_count(), hidden)
     return [D[o:o + n] for o, n in zip(off, sizes)]
 
@@ -1085,7 +1123,8 @@ def prepare(views, V, F, serial: bool = False) -> None:
 
 def _cached():
     for fn in (depth_maps_serial, _depth_range, _depth_map, _draw, _draw_few, _project_cluster,
-               _in_faces_box, _hidden_by_faces, edge_source, _spheres_range,
+               _in_faces_box, _hidden_by_faces, edge_source, _spheres_range, _pixel_rows,
+               _cluster_boxes,
                cluster_vertices, _tile_max, claim_all, sq_edge_distances, _first_use,
                view_maps_claimed):
         disk_cache(fn)
