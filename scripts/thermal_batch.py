@@ -112,6 +112,13 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--control", help="control points CSV (id, x, y, z[, accuracy, T_obs]): "
                                       "marker residuals into report.json; with T_obs (or "
                                       "--observations) the radiometric validation report")
+    for add in (_rig_args, _validation_args, _projection_args, _display_args,
+                _deliverable_args):
+        add(ap)
+    return ap
+
+
+def _rig_args(ap: argparse.ArgumentParser) -> None:
     r = ap.add_argument_group("tandem thermal/visible rig (--cameras is then the VISIBLE "
                               "network)")
     r.add_argument("--rig", metavar="RIG.json",
@@ -137,6 +144,9 @@ def parser() -> argparse.ArgumentParser:
                    help="thermal clock minus visible clock, seconds (default 0)")
     r.add_argument("--rig-scale", type=float, metavar="S",
                    help="world units per metre of the visible network (default 1)")
+
+
+def _validation_args(ap: argparse.ArgumentParser) -> None:
     v = ap.add_argument_group("radiometric validation (with --control and a projection)")
     v.add_argument("--observations", metavar="CSV",
                    help="T_obs by control point id (id, T_obs (degC)[, ...]), merged with "
@@ -144,6 +154,9 @@ def parser() -> argparse.ArgumentParser:
     v.add_argument("--max-control-distance", type=float, default=0.05, metavar="M",
                    help="largest distance of a control point from the mesh, metres "
                         "(default 0.05; farther: 'off mesh')")
+
+
+def _projection_args(ap: argparse.ArgumentParser) -> None:
     t = ap.add_argument_group("thermal projection (runs when --images holds radiometric TIFFs)")
     t.add_argument("--no-project", action="store_true",
                    help="only import: no temperature.exr / model.glb / report.json")
@@ -172,6 +185,9 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--max-views", type=_views, default=16,
                    help="per texel, fuse at most this many views: the best-ranked for its "
                         "face that pass every test (default 16; 0 = every view)")
+
+
+def _display_args(ap: argparse.ArgumentParser) -> None:
     d = ap.add_argument_group("display and inspection")
     d.add_argument("--palette", default="iron",
                    help="iron, rainbow, white-hot, black-hot, arctic, lava, inferno, magma, "
@@ -203,6 +219,9 @@ def parser() -> argparse.ArgumentParser:
                    help="Fresnel from the normal emissivity (default), or the IEC TS 62446-3 "
                         "table of glass by angle")
     d.add_argument("--roi", help="JSON regions of interest -> rois.csv, rois.json")
+
+
+def _deliverable_args(ap: argparse.ArgumentParser) -> None:
     o = ap.add_argument_group("deliverables (with a projection)")
     o.add_argument("--viewer", action="store_true",
                    help="viewer.html: self-contained browser viewer of model.glb (°C readout)")
@@ -225,7 +244,6 @@ def parser() -> argparse.ArgumentParser:
                         "the points of CLOUD.ply")
     o.add_argument("--points-max-distance", type=float, default=0.25, metavar="M",
                    help="points of CLOUD.ply farther from the mesh get no value (default 0.25)")
-    return ap
 
 
 def log(msg: str) -> None:

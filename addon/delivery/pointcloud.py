@@ -264,50 +264,72 @@ def closest_points(V, F, P, max_distance: float | None = None):
     V = np.asarray(V, np.float64)
     F = np.asarray(F, np.int64)
     P = np.asarray(P, np.float64).reshape(-1, 3)
-    N = len(P)
-    face = np.full(N, -1, np.int64)
-    bary = np.zeros((N, 2))
-    best = np.full(N, np.inf)          # exact distance to face
-    ub = np.full(N, np.inf)            # upper bound of the distance (best or a box corner)
-    if N == 0:
-        return face, bary, best
-    shift = 0.5 * (V.min(axis=0) + V.max(axis=0))   # local coordinates for survey frames
-    tri = V[F] - shift
-    Pl = P - shift
-    lo, hi = tri.min(axis=1), tri.max(axis=1)
-    gmin = lo.min(axis=0)
-    extent = float(np.ptp(np.concatenate([lo, hi]), axis=0).max()) or 1.0
-    h0 = max(float(np.median(np.ptp(tri, axis=1).max(axis=1))), 1e-9 * extent)
+    if len(P) == 0:
+        return np.full(0, -1, np.int64), np.zeros((0, 2)), np.full(0, np.inf)
+    q = _ClosestSearch(V, F, P, np.inf if max_distance is None else float(max_distance))
+    q.own_cells()
+    q.balls()
+    far = ~(q.best <= q.limit)
+    q.face[far], q.best[far] = -1, np.inf
+    q.bary[far] = 0.0
+    return q.face, q.bary, q.best
 
-    def n_pairs(h):
-        return int((np.floor((hi - gmin) / h) - np.floor((lo - gmin) / h) + 1).prod(axis=1)
-                   .sum())
 
-    while n_pairs(h0) > 8 * len(F) + 1024:
-        h0 *= 2.0
-    ilo = np.floor((lo - gmin) / h0).astype(np.int64)
-    ihi = np.floor((hi - gmin) / h0).astype(np.int64)
-    levels = [_Level(ilo, ihi, lo, hi, 1)]
-    while np.any(levels[-1].dims > 1):
-        levels.append(_Level(ilo, ihi, lo, hi, 4 ** len(levels)))
-        levels[-1].link(levels[-2])
-    hL = lambda L: h0 * 4.0 ** L
-    geo = np.concatenate([tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]], axis=1)
-    bb = np.concatenate([lo, hi], axis=1)
-    limit = np.inf if max_distance is None else float(max_distance)
+class _ClosestSearch:
+    """One closest_points query: the nested grids of the triangles' boxes (in local
+    coordinates, shifted by the mesh's box centre: survey frames) and, per point, the best
+    face, its barycentric coordinates, its exact distance ``best`` and an upper bound
+    ``ub`` of the distance (best or a box corner), metres."""
 
-    def examine(pt, t):
+    def __init__(self, V, F, P, limit: float):
+        N = len(P)
+        self.limit = limit
+        self.face = np.full(N, -1, np.int64)
+        self.bary = np.zeros((N, 2))
+        self.best = np.full(N, np.inf)
+        self.ub = np.full(N, np.inf)
+        shift = 0.5 * (V.min(axis=0) + V.max(axis=0))
+        tri = V[F] - shift
+        self.Pl = P - shift
+        lo, hi = tri.min(axis=1), tri.max(axis=1)
+        self.gmin = gmin = lo.min(axis=0)
+        extent = float(np.ptp(np.concatenate([lo, hi]), axis=0).max()) or 1.0
+        h0 = max(float(np.median(np.ptp(tri, axis=1).max(axis=1))), 1e-9 * extent)
+
+        def n_pairs(h):
+            return int((np.floor((hi - gmin) / h) - np.floor((lo - gmin) / h) + 1)
+                       .prod(axis=1).sum())
+
+        while n_pairs(h0) > 8 * len(F) + 1024:
+            h0 *= 2.0
+        self.h0 = h0
+        ilo = np.floor((lo - gmin) / h0).astype(np.int64)
+        ihi = np.floor((hi - gmin) / h0).astype(np.int64)
+        self.levels = [_Level(ilo, ihi, lo, hi, 1)]
+        while np.any(self.levels[-1].dims > 1):
+            self.levels.append(_Level(ilo, ihi, lo, hi, 4 ** len(self.levels)))
+            self.levels[-1].link(self.levels[-2])
+        self.geo = np.concatenate([tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]],
+                                  axis=1)
+        self.bb = np.concatenate([lo, hi], axis=1)
+
+    def cell_size(self, L: int) -> float:
+        """The cell size of level L, metres."""
+        return self.h0 * 4.0 ** L
+
+    def examine(self, pt, t) -> None:
         """Exact distances of points pt to triangles t (pairs grouped by point); keeps the
         best of each point."""
+        best, ub = self.best, self.ub
         for s0 in range(0, len(t), _PAIRS):
             ts, ps = t[s0:s0 + _PAIRS], pt[s0:s0 + _PAIRS]
-            q = Pl[ps]
-            blb, _ = _box_bounds(q, bb[ts])
-            ok = blb <= np.minimum(ub[ps], limit)
+            q = self.Pl[ps]
+            blb, _ = _box_bounds(q, self.bb[ts])
+            ok = blb <= np.minimum(ub[ps], self.limit)
             ts, ps, q = ts[ok], ps[ok], q[ok]
             if not len(ts):
                 continue
-            g9 = geo[ts]
+            g9 = self.geo[ts]
             ap, ab, ac = q - g9[:, :3], g9[:, 3:6], g9[:, 6:]
             b1, b2 = _closest_on_triangles(ap, ab, ac)
             r = b1[:, None] * ab + b2[:, None] * ac - ap
@@ -315,60 +337,66 @@ def closest_points(V, F, P, max_distance: float | None = None):
             o = np.lexsort((d, ps))
             j = o[np.r_[True, ps[o][1:] != ps[o][:-1]]]
             j = j[d[j] < best[ps[j]]]
-            best[ps[j]], face[ps[j]] = d[j], ts[j]
-            bary[ps[j]] = np.stack([b1[j], b2[j]], axis=1)
+            best[ps[j]], self.face[ps[j]] = d[j], ts[j]
+            self.bary[ps[j]] = np.stack([b1[j], b2[j]], axis=1)
             ub[ps[j]] = np.minimum(ub[ps[j]], d[j])
 
-    # (1) upper bounds from the own cell
-    todo = np.arange(N)
-    for L, lv in enumerate(levels):
-        if not len(todo) or (L and hL(L) > 2 * limit):
-            break
-        cell = np.clip(np.floor((Pl[todo] - gmin) / hL(L)).astype(np.int64), 0, lv.dims - 1)
-        c = lv.find(cell)
-        has = c >= 0
-        pts, c = todo[has], c[has]
-        cnt = lv.count[c] if L == 0 else np.minimum(lv.count[c], 32)
-        stride = np.maximum(lv.count[c] // np.maximum(cnt, 1), 1)
-        k, own = _expand(np.zeros(len(c), np.int64), cnt)
-        examine(pts[own], lv.tri[lv.start[c][own] + k * stride[own]])
-        todo = todo[~np.isfinite(best[todo])]
-    # (2) the ball of radius d, refined down the levels
-    d = np.minimum(best, limit)
-    with np.errstate(divide="ignore"):
-        start = np.maximum(np.ceil(np.log(np.maximum(d, 1e-300) / h0) / np.log(4.0)), 0)
-    start = start.astype(np.int64)
-    start += d > h0 * 4.0 ** start                       # rounding: d <= h, always
-    start = np.minimum(start, len(levels) - 1)
-    for S in np.unique(start):
-        grp = np.flatnonzero(start == S)
-        for g0 in range(0, len(grp), 8192):
-            pts = grp[g0:g0 + 8192]
-            lv = levels[S]
-            c0 = np.floor((Pl[pts] - d[pts, None] - gmin) / hL(S)).astype(np.int64)
-            c1 = np.floor((Pl[pts] + d[pts, None] - gmin) / hL(S)).astype(np.int64)
-            c0, c1 = np.maximum(c0, 0), np.minimum(c1, lv.dims - 1)   # the rest is empty
-            cells = c0[:, None, :] + _OFFSETS[None]
-            c = lv.find(cells)
-            c[np.any(cells > c1[:, None, :], axis=2)] = -1
-            loc = np.repeat(np.arange(len(pts)), len(_OFFSETS))   # index into pts
-            ok = c.ravel() >= 0
-            loc, cell = loc[ok], c.ravel()[ok]
-            for L in range(S, -1, -1):
-                lv = levels[L]
-                lb, u = _box_bounds(Pl[pts[loc]], lv.box[cell])
-                ub[pts] = np.minimum(ub[pts], _group_min(u, loc, len(pts)))
-                keep = lb <= np.minimum(ub[pts[loc]], limit)
-                loc, cell = loc[keep], cell[keep]
-                if L:
-                    k, own = _expand(lv.child_start[cell], lv.child_count[cell])
-                    loc, cell = loc[own], lv.children[k]
-            k, own = _expand(levels[0].start[cell], levels[0].count[cell])
-            examine(pts[loc[own]], levels[0].tri[k])
-    far = ~(best <= limit)
-    face[far], best[far] = -1, np.inf
-    bary[far] = 0.0
-    return face, bary, best
+    def own_cells(self) -> None:
+        """(1) Upper bounds from the triangles of each point's own cell."""
+        todo = np.arange(len(self.Pl))
+        for L, lv in enumerate(self.levels):
+            if not len(todo) or (L and self.cell_size(L) > 2 * self.limit):
+                break
+            cell = np.clip(np.floor((self.Pl[todo] - self.gmin) / self.cell_size(L))
+                           .astype(np.int64), 0, lv.dims - 1)
+            c = lv.find(cell)
+            has = c >= 0
+            pts, c = todo[has], c[has]
+            cnt = lv.count[c] if L == 0 else np.minimum(lv.count[c], 32)
+            stride = np.maximum(lv.count[c] // np.maximum(cnt, 1), 1)
+            k, own = _expand(np.zeros(len(c), np.int64), cnt)
+            self.examine(pts[own], lv.tri[lv.start[c][own] + k * stride[own]])
+            todo = todo[~np.isfinite(self.best[todo])]
+
+    def balls(self) -> None:
+        """(2) The ball of radius d (the bound from (1)) around each point, refined down
+        the levels."""
+        d = np.minimum(self.best, self.limit)
+        with np.errstate(divide="ignore"):
+            start = np.maximum(np.ceil(np.log(np.maximum(d, 1e-300) / self.h0)
+                                       / np.log(4.0)), 0)
+        start = start.astype(np.int64)
+        start += d > self.h0 * 4.0 ** start                 # rounding: d <= h, always
+        start = np.minimum(start, len(self.levels) - 1)
+        for S in np.unique(start):
+            grp = np.flatnonzero(start == S)
+            for g0 in range(0, len(grp), 8192):
+                self._ball_group(grp[g0:g0 + 8192], d, int(S))
+
+    def _ball_group(self, pts, d, S: int) -> None:
+        """balls for points pts whose ball fits the cells of level S."""
+        lv = self.levels[S]
+        Pl, ub = self.Pl, self.ub
+        c0 = np.floor((Pl[pts] - d[pts, None] - self.gmin) / self.cell_size(S)).astype(np.int64)
+        c1 = np.floor((Pl[pts] + d[pts, None] - self.gmin) / self.cell_size(S)).astype(np.int64)
+        c0, c1 = np.maximum(c0, 0), np.minimum(c1, lv.dims - 1)   # the rest is empty
+        cells = c0[:, None, :] + _OFFSETS[None]
+        c = lv.find(cells)
+        c[np.any(cells > c1[:, None, :], axis=2)] = -1
+        loc = np.repeat(np.arange(len(pts)), len(_OFFSETS))   # index into pts
+        ok = c.ravel() >= 0
+        loc, cell = loc[ok], c.ravel()[ok]
+        for L in range(S, -1, -1):
+            lv = self.levels[L]
+            lb, u = _box_bounds(Pl[pts[loc]], lv.box[cell])
+            ub[pts] = np.minimum(ub[pts], _group_min(u, loc, len(pts)))
+            keep = lb <= np.minimum(ub[pts[loc]], self.limit)
+            loc, cell = loc[keep], cell[keep]
+            if L:
+                k, own = _expand(lv.child_start[cell], lv.child_count[cell])
+                loc, cell = loc[own], lv.children[k]
+        k, own = _expand(self.levels[0].start[cell], self.levels[0].count[cell])
+        self.examine(pts[loc[own]], self.levels[0].tri[k])
 
 
 # ============================================================================= sampling

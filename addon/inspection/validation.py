@@ -48,6 +48,7 @@ import json
 import math
 import os
 import re
+from collections import namedtuple
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -322,41 +323,70 @@ def validate(points: dict, network, images, V: np.ndarray, F: np.ndarray, atlas=
     p = params or ValidationParams()
     V = np.asarray(V, np.float64)
     F = np.asarray(F, np.int64)
-    if atlas is not None and len(atlas.faces) != len(F):
-        raise ValueError(f"the atlas has {len(atlas.faces)} faces, the mesh {len(F)}: give "
-                         "the mesh the atlas was made from")
-    if texture is not None and atlas is not None and \
-            np.shape(texture)[:2] != (atlas.height, atlas.width):
-        raise ValueError(f"texture {np.shape(texture)} does not match the atlas "
-                         f"{atlas.height} x {atlas.width}")
+    views = list(network.views)
+    _check_inputs(len(F), atlas, texture, images, len(views))
     if caster is None:
         caster = RayCaster(V, F)
     ids = list(points)
     X = np.array([np.asarray(points[i]["xyz"], np.float64) for i in ids]).reshape(-1, 3)
     Xs, face, bary, dmesh = closest_points(V, F, X) if len(ids) else (
         np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0))
-    normal = _face_normals(V, F)[np.maximum(face, 0)]
-    on = dmesh <= p.max_mesh_distance
-    cos_max = math.cos(math.radians(p.max_angle))
-    views = list(network.views)
-    if not isinstance(images, dict) and len(images) != len(views):
-        raise ValueError(f"{len(images)} images for {len(views)} views: give one per view "
+    surface = _Surface(X, Xs, face, _face_normals(V, F)[np.maximum(face, 0)], dmesh,
+                       dmesh <= p.max_mesh_distance)
+    seen, rejected = _sightings(surface, views, images, caster, p)
+    T3, uvs = _texture_values(surface, bary, atlas, texture)
+    rows = []
+    for i, pid in enumerate(ids):
+        row = _point_row(points[pid], pid, i, surface, seen[i], rejected[i], (T3[i], uvs[i]),
+                         atlas)
+        _set_status(row, bool(surface.on[i]), atlas is not None and texture is not None, p)
+        rows.append(row)
+    summary = {"points": len(rows), **{s: sum(r["status"] == s for r in rows)
+                                       for s in ("ok", "incomplete", "not seen", "off mesh")}}
+    return ValidationResult(rows, statistics(rows), p.as_dict(), summary)
+
+
+#: The control points on the mesh: given xyz (n, 3), closest surface points (n, 3), their
+#: faces (n,), face normals (n, 3), distances to the mesh (n,) m, and within
+#: max_mesh_distance (n,) bool.
+_Surface = namedtuple("_Surface", "X Xs face normal dmesh on")
+
+
+def _check_inputs(n_faces, atlas, texture, images, n_views) -> None:
+    """validate's argument checks: the atlas made from this mesh, the texture its size, one
+    image per view."""
+    if atlas is not None and len(atlas.faces) != n_faces:
+        raise ValueError(f"the atlas has {len(atlas.faces)} faces, the mesh {n_faces}: give "
+                         "the mesh the atlas was made from")
+    if texture is not None and atlas is not None and \
+            np.shape(texture)[:2] != (atlas.height, atlas.width):
+        raise ValueError(f"texture {np.shape(texture)} does not match the atlas "
+                         f"{atlas.height} x {atlas.width}")
+    if not isinstance(images, dict) and len(images) != n_views:
+        raise ValueError(f"{len(images)} images for {n_views} views: give one per view "
                          "(None where there is none) or a dict keyed by view name")
-    seen = [[] for _ in ids]
-    rejected = [{r: [] for r in REASONS} for _ in ids]
-    idx_on = np.flatnonzero(on)
+
+
+def _sightings(surface, views, images, caster, p):
+    """Per point: the views that see it ([{view, image, u, v, distance_m, angle_deg, T}])
+    and the others by reason ({reason: [view keys]}); points off the mesh are in none."""
+    n = len(surface.X)
+    seen = [[] for _ in range(n)]
+    rejected = [{r: [] for r in REASONS} for _ in range(n)]
+    idx_on = np.flatnonzero(surface.on)
+    if len(idx_on) == 0:
+        return seen, rejected
+    cos_max = math.cos(math.radians(p.max_angle))
+    Xi = surface.X[idx_on]
     for k, view in enumerate(views):
-        if len(idx_on) == 0:
-            break
         img = _image_for(images, k, view)
         if img is None:
             for i in idx_on:
                 rejected[i]["no image"].append(view.key)
             continue
-        Xi = X[idx_on]
         d = view.center - Xi
         dist = np.linalg.norm(d, axis=1)
-        cos = np.einsum("ij,ij->i", d, normal[idx_on]) / np.maximum(dist, 1e-12)
+        cos = np.einsum("ij,ij->i", d, surface.normal[idx_on]) / np.maximum(dist, 1e-12)
         px, depth = view.project(Xi)
         u, v = px[:, 0], px[:, 1]
         W, H = view.camera.width, view.camera.height
@@ -365,7 +395,8 @@ def validate(points: dict, network, images, V: np.ndarray, F: np.ndarray, atlas=
                 & (u < W) & (v < H)
             border = np.minimum(np.minimum(u, W - u), np.minimum(v, H - v)) >= p.border_margin
         t_hit = caster.intersect(view.center[None, :], -d / dist[:, None])[0]
-        tol = p.depth_tol + p.depth_tol_rel * dist + dmesh[idx_on] / np.maximum(cos, 0.1)
+        tol = (p.depth_tol + p.depth_tol_rel * dist
+               + surface.dmesh[idx_on] / np.maximum(cos, 0.1))
         visible = t_hit >= dist - tol
         T = sample_bilinear(img, np.where(inside, u, np.nan), np.where(inside, v, np.nan))
         for n, i in enumerate(idx_on):
@@ -380,60 +411,70 @@ def validate(points: dict, network, images, V: np.ndarray, F: np.ndarray, atlas=
                             "v": float(v[n]), "distance_m": float(dist[n]),
                             "angle_deg": math.degrees(math.acos(min(cos[n], 1.0))),
                             "T": float(T[n])})
+    return seen, rejected
 
-    T3 = np.full(len(ids), np.nan)
-    uvs = np.full((len(ids), 2), np.nan)
+
+def _texture_values(surface, bary, atlas, texture):
+    """T_3D (n,) °C (bilinear in the texture at the closest surface point) and the glTF uv
+    (n, 2) of the points on the mesh; NaN elsewhere or without atlas and texture."""
+    n = len(surface.X)
+    T3 = np.full(n, np.nan)
+    uvs = np.full((n, 2), np.nan)
+    idx_on = np.flatnonzero(surface.on)
     if atlas is not None and texture is not None and len(idx_on):
         tex = np.asarray(texture, np.float64)
-        uv = np.einsum("ij,ijk->ik", bary[idx_on], atlas.uv[atlas.faces[face[idx_on]]])
+        uv = np.einsum("ij,ijk->ik", bary[idx_on],
+                       atlas.uv[atlas.faces[surface.face[idx_on]]])
         uvs[idx_on] = uv
         x, y = uv[:, 0] * atlas.width, uv[:, 1] * atlas.height
         T3[idx_on] = sample_bilinear(tex, x, y, fallback_nearest=True)
+    return T3, uvs
 
-    rows = []
-    for i, pid in enumerate(ids):
-        pt = points[pid]
-        t_obs = _nan_if_none(pt.get("T_obs"))
-        best = min(seen[i], key=lambda s: (s["angle_deg"], s["distance_m"])) if seen[i] \
-            else None
-        row = {"id": pid, "obs_id": pt.get("obs_id"),
-               "observed": dict(pt.get("observed") or {}), "xyz": X[i].tolist(),
-               "T_obs": t_obs,
-               "mesh_distance_m": float(dmesh[i]), "face": int(face[i]),
-               "surface_xyz": Xs[i].tolist(), "normal": normal[i].tolist(),
-               "T_2D": best["T"] if best else math.nan,
-               "view": best["view"] if best else None, "image": best["image"] if best else None,
-               "u": best["u"] if best else math.nan, "v": best["v"] if best else math.nan,
-               "distance_m": best["distance_m"] if best else math.nan,
-               "angle_deg": best["angle_deg"] if best else math.nan,
-               "n_views": len(seen[i]), "views": seen[i],
-               "rejected": {r: v for r, v in rejected[i].items() if v},
-               "T_3D": float(T3[i]), "uv": uvs[i].tolist(),
-               "texel": (uvs[i] * ((atlas.width, atlas.height) if atlas is not None
-                                   else (np.nan, np.nan))).tolist()}
-        for name, (a, b) in RESIDUALS.items():
-            row[name] = row[b] - row[a]
-        why = []
-        if not on[i]:
-            why.append(f"off mesh: {dmesh[i]:.3f} m from the surface "
-                       f"(> {p.max_mesh_distance} m)")
-        else:
-            if best is None:
-                rej = ", ".join(f"{r}: {len(v)}" for r, v in row["rejected"].items())
-                why.append(f"not seen by any view ({rej or 'no views'})")
-            if atlas is None or texture is None:
-                why.append("no texture")
-            elif not np.isfinite(T3[i]):
-                why.append("texel not covered")
-        if not np.isfinite(t_obs):
-            why.append("no T_obs")
-        row["status"] = ("ok" if not why else "off mesh" if not on[i] else
-                         "not seen" if best is None else "incomplete")
-        row["reason"] = "; ".join(why)
-        rows.append(row)
-    summary = {"points": len(rows), **{s: sum(r["status"] == s for r in rows)
-                                       for s in ("ok", "incomplete", "not seen", "off mesh")}}
-    return ValidationResult(rows, statistics(rows), p.as_dict(), summary)
+
+def _point_row(pt, pid, i, surface, seen, rejected, t3_uv, atlas) -> dict:
+    """Point i's row (validate's docstring) but its status and reason: T_2D from the view
+    that sees it most squarely (then nearest), the residuals."""
+    T3, uv = t3_uv
+    best = min(seen, key=lambda s: (s["angle_deg"], s["distance_m"])) if seen else None
+    row = {"id": pid, "obs_id": pt.get("obs_id"),
+           "observed": dict(pt.get("observed") or {}), "xyz": surface.X[i].tolist(),
+           "T_obs": _nan_if_none(pt.get("T_obs")),
+           "mesh_distance_m": float(surface.dmesh[i]), "face": int(surface.face[i]),
+           "surface_xyz": surface.Xs[i].tolist(), "normal": surface.normal[i].tolist(),
+           "T_2D": best["T"] if best else math.nan,
+           "view": best["view"] if best else None, "image": best["image"] if best else None,
+           "u": best["u"] if best else math.nan, "v": best["v"] if best else math.nan,
+           "distance_m": best["distance_m"] if best else math.nan,
+           "angle_deg": best["angle_deg"] if best else math.nan,
+           "n_views": len(seen), "views": seen,
+           "rejected": {r: v for r, v in rejected.items() if v},
+           "T_3D": float(T3), "uv": uv.tolist(),
+           "texel": (uv * ((atlas.width, atlas.height) if atlas is not None
+                           else (np.nan, np.nan))).tolist()}
+    for name, (a, b) in RESIDUALS.items():
+        row[name] = row[b] - row[a]
+    return row
+
+
+def _set_status(row: dict, on: bool, textured: bool, p) -> None:
+    """row["status"] ("ok", "off mesh", "not seen", "incomplete") and row["reason"]."""
+    why = []
+    if not on:
+        why.append(f"off mesh: {row['mesh_distance_m']:.3f} m from the surface "
+                   f"(> {p.max_mesh_distance} m)")
+    else:
+        if row["view"] is None:
+            rej = ", ".join(f"{r}: {len(v)}" for r, v in row["rejected"].items())
+            why.append(f"not seen by any view ({rej or 'no views'})")
+        if not textured:
+            why.append("no texture")
+        elif not np.isfinite(row["T_3D"]):
+            why.append("texel not covered")
+    if not np.isfinite(row["T_obs"]):
+        why.append("no T_obs")
+    row["status"] = ("ok" if not why else "off mesh" if not on else
+                     "not seen" if row["view"] is None else "incomplete")
+    row["reason"] = "; ".join(why)
 
 
 # ============================================================================ statistics
