@@ -199,10 +199,12 @@ def test_texel_order_and_views():
     assert s.covered().sum() == len(s)
 
 
-def test_fixed_point_matches_atlas():
+def test_fixed_point_is_one_1024th_texel_in_both_rasterisers():
+    """The snapping grid the docstrings state (1/1024 texel), the same in the reference."""
     from addon.texturing import raster as atlas_raster
+    from helpers import raster_reference
 
-    assert atlas_raster._SUB_BITS == A._SUB_BITS and atlas_raster._SUB == A._SUB
+    assert atlas_raster.SUBPIXEL == 1024 and raster_reference.SUBPIXEL == 1024
 
 
 @pytest.mark.parametrize("small_faces", [True, False])

@@ -533,9 +533,9 @@ def test_compiled_conversion_is_the_numpy_one_bit_for_bit(dtype):
         out = np.empty(raw.shape, np.float32)
         n = np.zeros(len(MASK_REASONS), np.int64)
         n_ok, t_lo, t_hi = _kernels().to_celsius_masked(
-            _native(raw), scale, offset, nodata is not None,
-            np.nan if nodata is None else nodata, lo is not None, lo or 0.0,
-            hi is not None, hi or 0.0, u is not None,
+            _native(raw), (scale, offset),
+            (nodata is not None, np.nan if nodata is None else nodata, lo is not None,
+             lo or 0.0, hi is not None, hi or 0.0, u is not None),
             np.ones((1, 1), bool) if u is None else u, out, n)
         np.testing.assert_array_equal(out.view(np.uint32), want.view(np.uint32))
         assert dict(zip(MASK_REASONS, n.tolist())) == wcounts

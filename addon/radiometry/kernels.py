@@ -34,14 +34,17 @@ def usable(flat, has_nodata, nodata, out):
 
 
 @njit(nogil=True, error_model="numpy")
-def to_celsius_masked(raw, scale, offset, has_nodata, nodata, has_lo, lo, has_hi, hi,
-                      has_mask, use, out, counts):
-    """out (float32, raw's shape) = raw * scale + offset (°C, computed in float64), NaN where
-    a pixel must not be used; counts[r] += the pixels whose first reason is r, in the order
-    of addon.radiometry.rasters.MASK_REASONS: nodata (raw == nodata, or NaN for a NaN nodata), not
-    finite (raw or the temperature), below ``lo``, above ``hi`` (°C, where given), not
-    ``use`` (the mask file, True = use, where given). Returns (number of usable pixels, the
-    lowest and highest of their float32 temperatures)."""
+def to_celsius_masked(raw, rule, keep, use, out, counts):
+    """out (float32, raw's shape) = raw * scale + offset (°C, computed in float64; ``rule`` =
+    (scale, offset)), NaN where a pixel must not be used; counts[r] += the pixels whose first
+    reason is r, in the order of addon.radiometry.rasters.MASK_REASONS: nodata (raw ==
+    nodata, or NaN for a NaN nodata), not finite (raw or the temperature), below ``lo``,
+    above ``hi`` (°C), not ``use`` (the mask file, True = use). ``keep`` = (has_nodata,
+    nodata, has_lo, lo, has_hi, hi, has_mask): each test applies only where its flag is
+    set. Returns (number of usable pixels, the lowest and highest of their float32
+    temperatures)."""
+    scale, offset = rule
+    has_nodata, nodata, has_lo, lo, has_hi, hi, has_mask = keep
     nan_nodata = math.isnan(nodata)
     n_ok = 0
     t_lo = np.float32(np.inf)

@@ -2,7 +2,7 @@
 
 Every raster is converted with a linear rule ``degC = raw * scale + offset`` whose origin is
 kept in an :class:`Interpretation` and reported per image. The rule is chosen in this order
-(see shared/notes/radiometry.md):
+(see docs/radiometry.md):
 
 1. what the user gave (``units``, or ``scale`` and ``offset`` together): source ``"user"``;
 2. explicit metadata: GDAL ``SCALE``/``OFFSET``/``UNITTYPE`` (TIFF tag 42112), FLIR
@@ -723,11 +723,11 @@ def read_radiometric(path, units: str | None = None, scale: float | None = None,
     out = np.empty(raw.shape, np.float32)
     n = np.zeros(len(MASK_REASONS), np.int64)
     n_ok, t_lo, t_hi = _kernels().to_celsius_masked(
-        _native(raw), float(interp.scale), float(interp.offset),
-        nodata is not None, float("nan") if nodata is None else float(nodata),
-        lo is not None, float(lo) if lo is not None else 0.0,
-        hi is not None, float(hi) if hi is not None else 0.0,
-        mask_path is not None, np.ascontiguousarray(use, dtype=bool), out, n)
+        _native(raw), (float(interp.scale), float(interp.offset)),
+        (nodata is not None, float("nan") if nodata is None else float(nodata),
+         lo is not None, float(lo) if lo is not None else 0.0,
+         hi is not None, float(hi) if hi is not None else 0.0, mask_path is not None),
+        np.ascontiguousarray(use, dtype=bool), out, n)
     counts = {r: int(c) for r, c in zip(MASK_REASONS, n)}
     return RadiometricImage(path=path, celsius=out, interpretation=interp, n_masked=counts,
                             _range=(float(t_lo), float(t_hi)) if n_ok else ())

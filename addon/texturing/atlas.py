@@ -62,8 +62,6 @@ DIRECT_USED = 0.68        # kept when xatlas' packing used at least this share
 BLOCK_FACES = 2048        # faces per xatlas mesh block (see the module docstring)
 CHART_FACES = 200         # chart area cap, in median face areas
 MIN_TEXTURE = 16
-_SUB_BITS = 10            # rasteriser fixed point: 1/1024 texel
-_SUB = 1 << _SUB_BITS
 
 
 # ====================================================================================== atlas
@@ -255,6 +253,22 @@ def unwrap(V, F, texel_size: float | None = None, texture_size: int | None = Non
     ``padding`` (>= 2) is xatlas' gap in texels around each chart; bilinear spacing is on.
     """
     V, F, area = _check_mesh(V, F)
+    padding, texel_size, texture_size = _check_sizes(padding, texel_size, texture_size,
+                                                     max_texture_size)
+    if existing_uv is not None:
+        return _from_existing(V, F, area, existing_uv, texture_size, padding)
+    if texel_size is not None:
+        _check_texel_budget(float(area.sum()), texel_size, texture_size or max_texture_size)
+    if texture_size is None:
+        return _unwrap_free(V, F, area, padding, texel_size, max_texture_size)
+    if texel_size is not None:
+        return _unwrap_fixed(V, F, area, padding, texel_size, texture_size)
+    return _unwrap_to_size(V, F, area, padding, texture_size)
+
+
+def _check_sizes(padding, texel_size, texture_size, max_texture_size):
+    """unwrap's padding (texels, int >= 2), texel size (m, float > 0 or None) and texture
+    size (texels, int in MIN_TEXTURE..max_texture_size or None), checked."""
     padding = int(padding)
     if padding < 2:
         raise SurveyError(f"a padding of {padding} texels is too small.",
@@ -271,90 +285,88 @@ def unwrap(V, F, texel_size: float | None = None, texture_size: int | None = Non
             raise SurveyError(f"a texture size of {texture_size} is outside "
                               f"{MIN_TEXTURE}..{max_texture_size} texels.",
                               hint="Choose a texture size such as 2048, 4096 or 8192.")
+    return padding, texel_size, texture_size
+
+
+def _check_texel_budget(total: float, texel_size: float, limit: int) -> None:
+    """Fails fast, before xatlas, when ``total`` m² at ``texel_size`` m per texel would need
+    a texture far larger than ``limit`` texels a side."""
+    side = math.sqrt(total / 0.5) / texel_size
+    if side > 1.5 * limit:
+        need = math.sqrt(total / 0.5) / limit
+        raise SurveyError(
+            f"a texel size of {texel_size:g} m on {total:.4g} m² of mesh needs a texture "
+            f"of about {side:.0f} x {side:.0f} texels, more than {limit}.",
+            hint=f"Use a larger --texel-size (at least about {need:.3g} m), or split the "
+                 "mesh into tiles.")
+
+
+def _unwrap_free(V, F, area, padding, texel_size, max_texture_size) -> Atlas:
+    """unwrap without a texture size: xatlas chooses width and height (at ``texel_size``,
+    or at its own estimate when None)."""
+    tpu = 1.0 / texel_size if texel_size is not None else 0.0
+    atl, faces, vmap, uvt, chart = _chart_pass(V, F, area, padding, tpu, 0)
+    W, H = atl.width, atl.height
+    if max(W, H) > max_texture_size:
+        ts = texel_size or 1.0 / atl.texels_per_unit
+        need = ts * max(W, H) / max_texture_size
+        raise SurveyError(
+            f"the atlas at {ts:g} m per texel is {W} x {H} texels, more than the "
+            f"maximum of {max_texture_size}.",
+            hint=f"Use a larger --texel-size (about {need * 1.05:.3g} m or more), a "
+                 "--texture-size, or split the mesh into tiles.")
+    ts = texel_size if texel_size is not None else 1.0 / float(atl.texels_per_unit)
+    return _assemble(V, F, faces, vmap, uvt, chart, W, H, ts, padding)
+
+
+def _unwrap_fixed(V, F, area, padding, texel_size, S) -> Atlas:
+    """unwrap with both sizes: exactly S x S at ``texel_size``, or SurveyError."""
+    atl, faces, vmap, uvt, chart = _chart_pass(V, F, area, padding, 1.0 / texel_size, S)
+    if atl.atlas_count != 1 or (chart == -2).any() or max(atl.width, atl.height) > S:
+        fill = float(atl.utilization) if atl.atlas_count == 1 else 0.7
+        need = texel_size * math.sqrt(max(atl.atlas_count, 1) / max(fill, 0.3))
+        raise SurveyError(
+            f"the mesh does not fit into one {S} x {S} texture at {texel_size:g} m per "
+            f"texel (xatlas needed {atl.atlas_count} such textures).",
+            hint=f"Use a larger --texel-size (about {need:.3g} m), a larger "
+                 "--texture-size, or leave one of them out.")
+    return _assemble(V, F, faces, vmap, uvt, chart, S, S, texel_size, padding)
+
+
+def _unwrap_to_size(V, F, area, padding, S) -> Atlas:
+    """unwrap with a texture size only: the largest texel size whose atlas fits S x S.
+
+    First charts and packing in one xatlas pass at the scale where the mesh area fills
+    DIRECT_FILL of the texture; kept when it fits and xatlas used at least DIRECT_USED of
+    the texture (many small charts, as on photogrammetry meshes, rarely pack denser: on
+    the reference benchmark this takes 3.2 s for 5.7 mm texels, where charts at a coarse
+    scale and a repack take 6.3 s for 5.9 mm). A few large charts pack denser: then charts
+    once at a coarse scale, repacked at a searched scale."""
     total = float(area.sum())
-
-    if existing_uv is not None:
-        return _from_existing(V, F, area, existing_uv, texture_size, padding)
-
-    if texel_size is not None:
-        # fail fast before xatlas when the texture would be far too large
-        side = math.sqrt(total / 0.5) / texel_size
-        limit = texture_size or max_texture_size
-        if side > 1.5 * limit:
-            need = math.sqrt(total / 0.5) / limit
-            raise SurveyError(
-                f"a texel size of {texel_size:g} m on {total:.4g} m² of mesh needs a texture "
-                f"of about {side:.0f} x {side:.0f} texels, more than {limit}.",
-                hint=f"Use a larger --texel-size (at least about {need:.3g} m), or split the "
-                     "mesh into tiles.")
-
-    if texture_size is None:
-        tpu = 1.0 / texel_size if texel_size is not None else 0.0
-        atl, faces, vmap, uvt, chart = _chart_pass(V, F, area, padding, tpu, 0)
-        W, H = atl.width, atl.height
-        if max(W, H) > max_texture_size:
-            ts = texel_size or 1.0 / atl.texels_per_unit
-            need = ts * max(W, H) / max_texture_size
-            raise SurveyError(
-                f"the atlas at {ts:g} m per texel is {W} x {H} texels, more than the "
-                f"maximum of {max_texture_size}.",
-                hint=f"Use a larger --texel-size (about {need * 1.05:.3g} m or more), a "
-                     "--texture-size, or split the mesh into tiles.")
-        ts = texel_size if texel_size is not None else 1.0 / float(atl.texels_per_unit)
-        return _assemble(V, F, faces, vmap, uvt, chart, W, H, ts, padding)
-
-    S = texture_size
-    if texel_size is not None:
-        atl, faces, vmap, uvt, chart = _chart_pass(V, F, area, padding, 1.0 / texel_size, S)
-        if atl.atlas_count != 1 or (chart == -2).any() or max(atl.width, atl.height) > S:
-            fill = float(atl.utilization) if atl.atlas_count == 1 else 0.7
-            need = texel_size * math.sqrt(max(atl.atlas_count, 1) / max(fill, 0.3))
-            raise SurveyError(
-                f"the mesh does not fit into one {S} x {S} texture at {texel_size:g} m per "
-                f"texel (xatlas needed {atl.atlas_count} such textures).",
-                hint=f"Use a larger --texel-size (about {need:.3g} m), a larger "
-                     "--texture-size, or leave one of them out.")
-        return _assemble(V, F, faces, vmap, uvt, chart, S, S, texel_size, padding)
-
-    # texture_size only. First try charts and packing in one xatlas pass at the scale where
-    # the mesh area fills DIRECT_FILL of the texture; keep it when it fits and xatlas used
-    # at least DIRECT_USED of the texture (many small charts, as on photogrammetry meshes,
-    # rarely pack denser: the reference benchmark, 3.2 s for 5.7 mm texels, where charts
-    # at a coarse scale and a repack took 6.3 s for 5.9 mm). A few large charts pack
-    # denser: then the search below.
     tpu_d = math.sqrt(DIRECT_FILL * (S - 2 * padding) ** 2 / total)
     atl, faces, vmap, uvt, chart = _chart_pass(V, F, area, padding, tpu_d, S)
     if (atl.atlas_count == 1 and not (chart == -2).any() and max(atl.width, atl.height) <= S
             and float(atl.utilization) >= DIRECT_USED):
         ts = _effective_texel_size(V[vmap], faces, uvt, area)
         return _assemble(V, F, faces, vmap, uvt, chart, S, S, ts or 1.0 / tpu_d, padding)
-    # else charts once (coarse scale), then repack at a searched scale.
     tpu0 = math.sqrt(0.5 * min(S, 1024) ** 2 / total)
     atl, faces, vmap, uvt, chart = _chart_pass(V, F, area, padding, tpu0, 0)
     tpu1 = float(atl.texels_per_unit)
     uv_m = uvt / tpu1                         # chart coordinates in metres
     guess = tpu1 * (S - 2 * padding) / max(atl.width, atl.height)
-    def fits(t):
-        packed = _repack(uv_m, faces, chart, padding, t, S)
-        ok = packed[0].atlas_count == 1 and max(packed[0].width, packed[0].height) <= S
-        return ok, packed
-
     # Each xatlas repack of a large mesh takes seconds, so the search is short: the coarse
     # pass' packing scaled up wastes more space per chart than a packing at full
     # resolution (padding and chart outlines are rounded to coarse texels), so first try
     # 10 % above the scaled guess (it fits on photogrammetry-like meshes: one repack), then
     # the guess, then 8 % steps down while nothing fits.
-    lo = None                                 # largest fitting scale and its packing
     for tpu in [guess * 1.10] + [guess * 0.92 ** n for n in range(15)]:
-        ok, packed = fits(tpu)
-        if ok:
-            lo = (tpu, packed)
+        packed = _repack(uv_m, faces, chart, padding, tpu, S)
+        if packed[0].atlas_count == 1 and max(packed[0].width, packed[0].height) <= S:
             break
-    if lo is None:
+    else:
         raise SurveyError(f"the charts of the mesh could not be packed into one {S} x {S} "
                           "texture.", hint="Use a larger --texture-size or a --texel-size.")
-    best = lo
-    tpu, (patl, fi, vs) = best
+    patl, fi, vs = packed
     pfaces, pv, puv, pchart = _finish_repack(patl, fi, vs, len(F))
     # pv indexes the first pass' atlas vertices; unpacked (degenerate) faces keep theirs
     new_faces = pfaces.copy()
@@ -550,10 +562,6 @@ class TexelSurface:
         m = np.zeros((self.height, self.width), bool)
         m[self.rows, self.cols] = True
         return m
-
-
-def _ceil_div(a, b):
-    return -((-a) // b)
 
 
 def rasterize(atlas: Atlas, small_faces: bool = True,

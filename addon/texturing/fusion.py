@@ -644,7 +644,7 @@ def _chunk_views(cand, c0, c1, m, need, chunk, normal, views, lenses, tests, der
     chunk's accumulators; ``derived`` = (1 / f, gf2 per view, 1 / border ramp, 1 / edge
     ramp). Returns how many texels still need views (``need`` less those that reached
     max_views)."""
-    X, la, lb, lk, lns, samples = chunk
+    X, _, _, _, lns, _ = chunk
     N0, N1, N2 = normal
     view_R, view_C, _, view_wh, view_cam, pix_off, maps, emap = views
     cam_kind, meta, cam_table, cam_poly = lenses
@@ -714,10 +714,7 @@ def _chunk_views(cand, c0, c1, m, need, chunk, normal, views, lenses, tests, der
             fx = x - x0
             fy = y - y0
             w00, w01, w10, w11 = _bilinear_weights(fx, fy)
-            if inb:
-                Dp = _bilinear_at(maps, 1, np.uint64(p), Wu, w00, w01, w10, w11)
-            else:
-                Dp = math.nan
+            Dp = _bilinear_at(maps, 1, np.uint64(p), Wu, w00, w01, w10, w11) if inb else math.nan
             if not math.isfinite(Dp):
                 Dp = _nearest(maps, 1, off, W, H, u, v)
             # dist <= Dp + depth_tol_rel dist + 2 g / max(cs, 0.05), no division
@@ -731,11 +728,8 @@ def _chunk_views(cand, c0, c1, m, need, chunk, normal, views, lenses, tests, der
                 n_edg += 1
                 continue
             if bilinear:
-                if inb:
-                    T = _bilinear_at(maps, 0, np.uint64(p), Wu, w00, w01, w10,
-                                     w11)
-                else:
-                    T = math.nan
+                T = _bilinear_at(maps, 0, np.uint64(p), Wu, w00, w01, w10, w11) if inb \
+                    else math.nan
             else:
                 T = _nearest(maps, 0, off, W, H, u, v)
             if not math.isfinite(T):
@@ -745,32 +739,48 @@ def _chunk_views(cand, c0, c1, m, need, chunk, normal, views, lenses, tests, der
             rb = min((b - border_margin) * inv_br, 1.0)
             re = min((e - edge_margin) * inv_er, 1.0)
             w = cs * gk * inv_d * inv_d * max(rb, 1e-3) * max(re, 1e-3)
-            la[j, 0] += w
-            la[j, 1] += w * T
-            la[j, 2] += w * T * T
-            la[j, 3] += 1.0
-            if want_median:
-                samples[j, lns[j]] = T
-            lns[j] += 1
+            _add_sample(chunk, j, k, w, T, cs, dist, want_median)
             if lns[j] == max_views:
                 need -= 1
-            if w > lb[j, 0]:
-                lb[j, 0] = w
-                lk[j] = k
-                lb[j, 1] = T
-                lb[j, 2] = cs
-                lb[j, 3] = dist
-        # every sample lands in one counter: candidates = their sum (later)
-        cnt[k, C_USED] += n_use
-        cnt[k, C_SURPLUS] += n_sur
-        if n_use != m:
-            cnt[k, C_ANGLE] += n_ang
-            cnt[k, C_OUTSIDE] += n_out
-            cnt[k, C_BORDER] += n_bor
-            cnt[k, C_OCCLUDED] += n_occ
-            cnt[k, C_EDGE] += n_edg
-            cnt[k, C_MASKED] += n_msk
+        _add_counts(cnt, k, m, (n_use, n_sur, n_ang, n_out, n_bor, n_occ, n_edg, n_msk))
     return need
+
+
+@njit(inline="always", error_model="numpy")
+def _add_sample(chunk, j, k, w, T, cs, dist, want_median):
+    """Sample T (°C) of view k with weight w (view cosine cs, distance dist m) into texel
+    j's accumulators of the chunk (see _chunk_views)."""
+    _, la, lb, lk, lns, samples = chunk
+    la[j, 0] += w
+    la[j, 1] += w * T
+    la[j, 2] += w * T * T
+    la[j, 3] += 1.0
+    if want_median:
+        samples[j, lns[j]] = T
+    lns[j] += 1
+    if w > lb[j, 0]:
+        lb[j, 0] = w
+        lk[j] = k
+        lb[j, 1] = T
+        lb[j, 2] = cs
+        lb[j, 3] = dist
+
+
+@njit(inline="always", error_model="numpy")
+def _add_counts(cnt, k, m, counts):
+    """View k's counts over the m texels of a chunk (used, surplus, angle, outside, border,
+    occluded, edge, masked) into cnt: every sample lands in one counter, candidates are
+    their sum (later)."""
+    n_use, n_sur, n_ang, n_out, n_bor, n_occ, n_edg, n_msk = counts
+    cnt[k, C_USED] += n_use
+    cnt[k, C_SURPLUS] += n_sur
+    if n_use != m:
+        cnt[k, C_ANGLE] += n_ang
+        cnt[k, C_OUTSIDE] += n_out
+        cnt[k, C_BORDER] += n_bor
+        cnt[k, C_OCCLUDED] += n_occ
+        cnt[k, C_EDGE] += n_edg
+        cnt[k, C_MASKED] += n_msk
 
 
 def finish(acc, best, best_view, med, mode):

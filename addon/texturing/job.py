@@ -162,8 +162,8 @@ def _texture_images(H, W, fills, spare=()):
     """The (H, W) output images: float32 channels (CHANNELS, filled with ``fills``),
     ``covered`` (bool, False) and ``chart`` (int32, -1). Carved from ``spare`` (arrays
     whose memory fusion no longer needs, Fusion.spare) when they hold them all: that memory
-    is paged in already, while a fresh 4096² image's first touch took 0.1-1.7 s for the
-    seven channels on this machine. Otherwise new arrays, filled in parallel."""
+    is paged in already, while the first touch of a fresh 4096² image costs 0.1-1.7 s for
+    the seven channels (docs/benchmarks.md's machine). Otherwise new arrays, filled in parallel."""
     specs = [(name, np.float32, fills[name]) for name in CHANNELS]
     specs += [("covered", np.bool_, False), ("chart", np.int32, -1)]
     pools = [np.ascontiguousarray(b).reshape(-1).view(np.uint8) for b in spare

@@ -29,11 +29,10 @@ from ..compute import parallel
 from ..compute.cache import disk_cache
 from ..geometry import triangle_normal
 
-__all__ = ["rasterize_fast", "uv_areas", "gutter_sources", "fill", "scatter",
+__all__ = ["SUBPIXEL", "rasterize_fast", "uv_areas", "gutter_sources", "fill", "scatter",
            "put", "scatter_take", "gutter_apply", "viewer_channels", "gather_rows"]
 
-_SUB_BITS = 10            # = addon.texturing.atlas._SUB_BITS (fixed point: 1/1024 texel)
-_SUB = 1 << _SUB_BITS
+SUBPIXEL = 1 << 10        # fixed point of the texel rasteriser: 1/1024 texel
 _BLOCKS = 512             # pass 2 work blocks (of about equal texel counts)
 
 
@@ -203,7 +202,7 @@ def _count(Pv, Fc, Vt, W, H):
 
 @njit(nogil=True, error_model="numpy")
 def _count_range(Pv, Fc, Vt, W, H, cnt, ln, cand, lo, hi):
-    S = _SUB
+    S = SUBPIXEL
     half = S // 2
     for f in range(lo, hi):
         area2, x0, y0, x1, y1, x2, y2 = _corners(Pv, Fc, f)
@@ -226,19 +225,26 @@ def _count_range(Pv, Fc, Vt, W, H, cnt, ln, cand, lo, hi):
         cand[f] = n == 0 and area2 != 0 and l > 0
 
 
-def _fill(Pv, Fc, txy, Vt, W, H, start, fb, rows, cols, face, bary, xyz, normal, per_texel):
-    """Write every face's texels from start[f] on (faces fb[b]..fb[b+1] per work block);
-    ``normal`` per texel if per_texel, else per face (F, 3)."""
-    parallel.run_ranges(_fill_blocks, len(fb) - 1, Pv, Fc, txy, Vt, int(W), int(H), start, fb,
-                        rows, cols, face, bary, xyz, normal, bool(per_texel),
+def _fill(mesh, size, work, out, per_texel):
+    """Write every face's texels from start[f] on (faces fb[b]..fb[b+1] per work block).
+
+    ``mesh`` = (Pv fixed-point UVs, faces Fc, texel-coordinate UVs txy, vertices Vt),
+    ``size`` = (W, H) texels, ``work`` = (start, fb), ``out`` = (rows, cols, face, bary,
+    xyz, normal); ``normal`` per texel if per_texel, else per face (F, 3)."""
+    W, H = size
+    parallel.run_ranges(_fill_blocks, len(work[1]) - 1, tuple(mesh), (int(W), int(H)),
+                        tuple(work), tuple(out), bool(per_texel),
                         parts=4 * parallel.thread_count())
 
 
 @njit(nogil=True, error_model="numpy")
-def _fill_blocks(Pv, Fc, txy, Vt, W, H, start, fb, rows, cols, face, bary, xyz, normal,
-                 per_texel, b0, b1):
+def _fill_blocks(mesh, size, work, out, per_texel, b0, b1):
     """_fill's work blocks b0..b1."""
-    S = _SUB
+    Pv, Fc, txy, Vt = mesh
+    W, H = size
+    start, fb = work
+    rows, cols, face, bary, xyz, normal = out
+    S = SUBPIXEL
     half = S // 2
     for b in range(b0, b1):
         for f in range(fb[b], fb[b + 1]):
@@ -482,7 +488,7 @@ def rasterize_fast(W, H, Fc, uv, Vt, small_faces=True, per_texel_normals=True) -
     Vt = np.ascontiguousarray(Vt, dtype=np.float64)
     nF = len(Fc)
     txy = np.ascontiguousarray(uv * (W, H))                 # texel coordinates
-    Pv = np.ascontiguousarray(np.rint(txy * _SUB).astype(np.int64))
+    Pv = np.ascontiguousarray(np.rint(txy * SUBPIXEL).astype(np.int64))
 
     cnt, ln, cflag = _count(Pv, Fc, Vt, W, H)
     mesh_area = float(0.5 * ln.sum())
@@ -509,7 +515,7 @@ def rasterize_fast(W, H, Fc, uv, Vt, small_faces=True, per_texel_normals=True) -
         fb = np.searchsorted(start, (np.arange(nb + 1, dtype=np.int64) * K) // nb, "left")
         fb[0], fb[-1] = 0, nF
         fb = np.unique(fb)
-        _fill(Pv, Fc, txy, Vt, W, H, start, fb, rows, cols, face, bary, xyz, normal,
+        _fill((Pv, Fc, txy, Vt), (W, H), (start, fb), (rows, cols, face, bary, xyz, normal),
               per_texel_normals)
     del start, Pv
 

@@ -1004,7 +1004,7 @@ _CLUSTERS: list = []
 def _first_use(idx, n):
     """Vertices in order of first use in ``idx`` (flat vertex indices < n): (rank (n,) int64,
     the new number of each vertex, -1 if unused; the used vertices in that order). One pass
-    (np.unique with return_index, then argsort of the first uses, took 0.35 s on 3.2 M
+    (np.unique with return_index, then argsort of the first uses, costs 0.35 s on 3.2 M
     indices)."""
     rank = np.full(n, -1, np.int64)
     order = np.empty(n, np.int64)
