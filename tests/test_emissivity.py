@@ -21,7 +21,7 @@ from addon.radiometry.emissivity import (
 )
 from addon.radiometry.materials import PRESETS, UnknownMaterialError, emissivity_of
 
-# shared/notes/radiometry.md: (T_m, eps, T_refl) -> (Stefan-Boltzmann, 8-14 um band), all degC
+# docs/radiometry.md: (T_m, eps, T_refl) -> (Stefan-Boltzmann, 8-14 um band), all degC
 REFERENCE = [
     (30.0, 0.95, 20.0, 30.500, 30.502),
     (50.0, 0.95, 20.0, 51.364, 51.392),

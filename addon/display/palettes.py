@@ -1,12 +1,12 @@
 """Thermal palettes: control points (sRGB 0-255 at positions 0..1) and colour mapping.
 
-Iron(bow) control points from ../shared/notes/radiometry.md (index of 256 -> sRGB). Colour
+Iron(bow) control points from docs/radiometry.md (index of 256 -> sRGB). Colour
 mapping works in °C: values in [vmin, vmax] map linearly onto the palette; NaN (no data) maps
 to a neutral grey.
 
 Palettes and where they come from
 ---------------------------------
-* ``iron``: control points from the project notes (exact at indices 0, 32, ..., 224, 255).
+* ``iron``: control points of docs/radiometry.md (exact at indices 0, 32, ..., 224, 255).
 * ``rainbow``: HSV-like hue sweep at full saturation and value, hue 240° (blue) -> 0° (red)
   through cyan, green and yellow; linear sRGB interpolation between the 60° stops is exactly a
   linear hue ramp.

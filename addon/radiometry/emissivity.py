@@ -5,7 +5,7 @@ computed with an emissivity ``image_emissivity`` and reflected temperature
 ``image_reflected_C``. The correction is non-destructive: callers keep the apparent values and
 derive object temperatures with :func:`correct`; :func:`apparent` is the forward model.
 
-Signal model (shared/notes/radiometry.md), with S = σT⁴ ("broadband") or the Planck radiance
+Signal model (docs/radiometry.md), with S = σT⁴ ("broadband") or the Planck radiance
 integrated over the band ("band", 8-14 µm by default)::
 
     S_measured = ε τ S_obj + (1 − ε) τ S_refl + (1 − τ) S_atm
