@@ -52,7 +52,7 @@ def make_workload(d: str, n_images: int, divisions: int) -> None:
 
     rng = np.random.default_rng(0)
     nx, ny, nz = divisions, divisions * 2 // 3, divisions // 2
-    V, F, side = st._box(st.BUILDING_BOX, (nx, ny, nz), rng)
+    V, F, side = st.irregular_box(st.BUILDING_BOX, (nx, ny, nz), rng)
     os.makedirs(os.path.join(d, "tir"), exist_ok=True)
     np.save(os.path.join(d, "V.npy"), V)
     np.save(os.path.join(d, "F.npy"), F)

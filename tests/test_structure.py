@@ -122,6 +122,34 @@ def test_no_private_names_across_modules():
     assert found == []
 
 
+def _python_files(*trees):
+    for tree in trees:
+        for d, _, fs in os.walk(os.path.join(ROOT, tree)):
+            if "__pycache__" not in d:
+                yield from (os.path.join(d, f) for f in fs if f.endswith(".py"))
+
+
+def test_no_private_attributes_of_imported_modules():
+    """Nor through an attribute: no ``module._name`` of an imported module in the shipped
+    code, the batch scripts, the benchmarks or the test helpers (a helper needed elsewhere
+    gets a public name). ``os._exit`` (the standard way out of a process) is the one allowed."""
+    found = []
+    for path in _python_files(*TREES, "scripts", "bench", os.path.join("tests", "helpers")):
+        tree = ast.parse(open(path, encoding="utf-8").read())
+        imported = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                imported |= {(a.asname or a.name).split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                imported |= {a.asname or a.name for a in node.names}
+        found += [f"{os.path.relpath(path, ROOT)}:{n.lineno} {n.value.id}.{n.attr}"
+                  for n in ast.walk(tree)
+                  if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name)
+                  and n.value.id in imported and n.attr.startswith("_")
+                  and not n.attr.startswith("__") and (n.value.id, n.attr) != ("os", "_exit")]
+    assert found == []
+
+
 def test_function_local_imports_only_for_heavy_optional_libraries():
     found = []
     for name in MODULES:

@@ -81,7 +81,7 @@ def _dense_box_survey():
     """The synthetic building's box triangulated finely (as the benchmark's, smaller)."""
     from helpers import synthetic_thermal as st
 
-    V, F, side = st._box(st.BUILDING_BOX, (24, 16, 12), np.random.default_rng(0))
+    V, F, side = st.irregular_box(st.BUILDING_BOX, (24, 16, 12), np.random.default_rng(0))
     scene = st.ThermalScene(V, F, np.zeros(len(F), np.int64), side)
     return V, F, st.survey_network(thermal_camera("opencv", 160, 128), scene, 4, 0).views
 

@@ -124,7 +124,7 @@ def _grid_face(origin, e_u, e_v, gu, gv, rng, jitter=0.2):
     return V, np.concatenate([t1, t2])
 
 
-def _box(bounds, divisions, rng, with_bottom=False):
+def irregular_box(bounds, divisions, rng, with_bottom=False):
     """Closed box (optionally without bottom) from irregular grid faces; returns
     (V, F, side) where side numbers the faces -y, +y, +x, -x, top (, bottom = 5)."""
     (x0, x1), (y0, y1), (z0, z1) = bounds
@@ -282,8 +282,8 @@ def make_scene(seed: int = 0, ground: bool = True) -> ThermalScene:
     """The building, the occluder and (``ground``) the ground plane; deterministic for a seed
     (only the triangulation depends on it, never the field)."""
     rng = np.random.default_rng(seed)
-    Vb, Fb, Sb = _box(BUILDING_BOX, (10, 7, 5), rng)
-    Vo, Fo, So = _box(OCCLUDER_BOX, (3, 1, 4), rng)
+    Vb, Fb, Sb = irregular_box(BUILDING_BOX, (10, 7, 5), rng)
+    Vo, Fo, So = irregular_box(OCCLUDER_BOX, (3, 1, 4), rng)
     Vs, Fs = [Vb, Vo], [Fb, Fo + len(Vb)]
     part = [np.full(len(Fb), BUILDING), np.full(len(Fo), OCCLUDER)]
     side = [Sb, np.full(len(Fo), SIDE_OCC)]
