@@ -572,8 +572,7 @@ def _project(ext, args, network, objs, coll, out, extra_report=None, points=None
     obj = thermal_scene.add_thermal_object(job, objs, coll, bpy_scene(), exr, args.palette,
                                            args.reverse_palette)
     glb = os.path.join(out, "model.glb")
-    survey_date = _survey_date(ext, job.texturing)
-    gltf_export.export_thermal_glb(obj, glb, survey_date=survey_date)
+    gltf_export.export_thermal_glb(obj, glb)
     log(f"wrote {glb}")
     delivered = pipeline.deliver(job, V, F, network, out, options, glb, obj.name, mats,
                                  overwrite=args.overwrite, log=log)
@@ -583,7 +582,6 @@ def _project(ext, args, network, objs, coll, out, extra_report=None, points=None
         extra["validation"] = _validation(ext, args, network, points, job.texturing, V, F,
                                           out, job.shown if job.correction else None,
                                           job.correction)
-    extra["survey_date"] = survey_date
     extra["outputs"] = {"exr": exr, "glb": glb, "blend": os.path.join(out, "model.blend"),
                         "colourbar": files["colourbar"]}
     for key, entry in delivered.items():
@@ -594,22 +592,6 @@ def _project(ext, args, network, objs, coll, out, extra_report=None, points=None
     cov = report["coverage"]
     log(f"coverage {cov['fraction'] * 100:.1f} % of {cov['texels']} texels, "
         f"{cov['temperature_min_C']:.2f} .. {cov['temperature_max_C']:.2f} degC")
-
-
-def _survey_date(ext, result):
-    """ISO date-time of the earliest radiometric image (EXIF DateTimeOriginal), or None."""
-    from importlib import import_module
-
-    rig = import_module(ext.__name__ + ".addon.cameras.rig")
-    times = []
-    for entry in result.report["images"].values():
-        path = entry.get("file")
-        if path:
-            try:
-                times.append(rig.exif_time(path))
-            except Exception:     # no EXIF time in this file: the date stays unknown
-                continue
-    return min(times).isoformat() if times else None
 
 
 def _validation(ext, args, network, points, result, V, F, out, corrected, correction):

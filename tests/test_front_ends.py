@@ -19,7 +19,7 @@ pytestmark = pytest.mark.blender  # operators and the batch script
 
 DEMO = os.path.join(ROOT, "demo")
 SECTIONS = ("coverage", "atlas", "fusion", "display", "display_range_C",
-            "radiometric_correction", "units")
+            "radiometric_correction", "units", "survey_date")
 
 
 def _batch(out, *flags):

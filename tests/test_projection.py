@@ -235,3 +235,36 @@ def test_threshold_image_masks_are_applied_and_reported(survey):
     occ = survey["scene"].part[result.surface.face] == 1
     assert np.isfinite(result.fusion.T[occ]).mean() < np.isfinite(full.fusion.T[occ]).mean()
     assert np.nanmedian(result.fusion.T) > np.nanmedian(full.fusion.T)
+
+
+def test_survey_date_is_the_earliest_capture_time_in_report_and_exr(survey, tmp_path):
+    """The survey date (report.json "survey_date", EXR header thermal3d:survey_date, which
+    the glTF export reads) is the earliest EXIF time of the images used; files without a
+    time are skipped; the values are unchanged by rewriting the TIFFs with a time."""
+    import datetime as dt
+    import shutil
+
+    import tifffile
+
+    from addon.formats.exr import read_exr
+
+    src = survey["colmap_celsius"]
+    images = tmp_path / "tir"
+    shutil.copytree(src, images)
+    names = sorted(n for n in os.listdir(images) if n.lower().endswith((".tif", ".tiff")))
+    start = dt.datetime(2024, 3, 1, 21, 40, 5)
+    for k, name in enumerate(names[1:]):     # the first image keeps no time
+        data = tifffile.imread(images / name)
+        tifffile.imwrite(images / name, data,
+                         datetime=start + dt.timedelta(seconds=7 * (len(names) - k)))
+    earliest = start + dt.timedelta(seconds=7 * (len(names) - (len(names) - 2)))
+    V, F = _mesh(survey)
+    net = read_colmap(survey["sparse"])
+    exr = str(tmp_path / "t.exr")
+    res = run(net, V, F, str(images), TexturingOptions(texture_size=128), exr_path=exr)
+    assert res.report["survey_date"] == earliest.isoformat() == "2024-03-01T21:40:19"
+    _, header = read_exr(exr)
+    assert header["thermal3d:survey_date"] == earliest.isoformat()
+    plain = run(net, V, F, src, TexturingOptions(texture_size=128))
+    assert plain.report["survey_date"] is None
+    assert np.array_equal(res.fusion.T, plain.fusion.T, equal_nan=True)

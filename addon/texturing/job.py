@@ -20,6 +20,7 @@ import numpy as np
 
 from .. import __version__
 from ..background import drain, relay
+from ..cameras.rig import exif_time
 from ..cameras.network import CameraNetwork
 from ..compute.parallel import thread_count
 from ..errors import SurveyError
@@ -316,6 +317,7 @@ class _Job:
     fusion: object = None
     timings: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+    survey_date: str | None = None
 
 
 def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs, prepare):
@@ -340,7 +342,7 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs
     figures = _finish_channels(job)
     result = TexturingResult(job.atlas, job.surface, job.fusion, job.channels,
                              _report(job, figures), [v.key for v in job.views],
-                             _exr_attributes(job.opt.params, job.views),
+                             _exr_attributes(job.opt.params, job.views, job.survey_date),
                              images={v.key: img for v, img in zip(job.views, job.images)})
     if exr_path:
         t = time.perf_counter()
@@ -401,6 +403,7 @@ def _read_images(job: _Job, t0: float):
             "valid_range_C": list(img.range_c() or (None, None)),
         }
         yield "read", len(job.views), len(job.network.views)
+    job.survey_date = survey_date(job.per_image[v.key]["file"] for v in job.views)
     job.timings["read images"] = time.perf_counter() - t0
     job.log(f"read {len(job.views)} radiometric images ({job.timings['read images']:.1f} s)")
 
@@ -556,6 +559,7 @@ def _report(job: _Job, figures: dict) -> dict:
                      "temperature_max_C": figures["t_max"],
                      "mean_views_per_texel": figures["mean_n"]},
         "images": {},
+        "survey_date": job.survey_date,
         "warnings": job.warnings,
         "timings_s": job.timings,
     }
@@ -576,8 +580,26 @@ def _report(job: _Job, figures: dict) -> dict:
     return report
 
 
-def _exr_attributes(params: ProjectionParams, views) -> dict:
-    """temperature.exr's header: units, fusion, parameters, source images, channels."""
+def survey_date(paths) -> str | None:
+    """The survey's date: the earliest capture time (EXIF DateTimeOriginal, else DateTime;
+    ISO 8601, with the UTC offset where the file records one) of the images at ``paths``;
+    None when none records one. Offset-aware and naive times are not compared with each
+    other: the aware ones win."""
+    times = []
+    for path in paths:
+        try:
+            times.append(exif_time(path))
+        except SurveyError:      # no (readable) capture time in this file
+            continue
+    aware = [t for t in times if t.tzinfo is not None]
+    times = aware or times
+    return min(times).isoformat() if times else None
+
+
+def _exr_attributes(params: ProjectionParams, views, date: str | None = None) -> dict:
+    """temperature.exr's header: units, fusion, parameters, source images, channels, and
+    the survey date (thermal3d:survey_date) where the images record one."""
+    extra = {"thermal3d:survey_date": date} if date else {}
     return {
         "thermal3d:units": "degC",
         "thermal3d:fusion": params.blend,
@@ -590,6 +612,7 @@ def _exr_attributes(params: ProjectionParams, views) -> dict:
                               "image viewers with -273.15 and A = 0 where T is NaN",
         "thermal3d:rows": "top-down, as glTF TEXCOORD addresses the image",
         "thermal3d:software": f"Thermal 3D {__version__}",
+        **extra,
     }
 
 
