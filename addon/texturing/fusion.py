@@ -644,18 +644,15 @@ def _chunk_views(cand, c0, c1, m, need, chunk, normal, views, lenses, tests, der
     chunk's accumulators; ``derived`` = (1 / f, gf2 per view, 1 / border ramp, 1 / edge
     ramp). Returns how many texels still need views (``need`` less those that reached
     max_views)."""
-    X, _, _, _, lns, _ = chunk
+    X, la, lb, lk, lns, samples = chunk
     N0, N1, N2 = normal
     view_R, view_C, _, view_wh, view_cam, pix_off, maps, emap = views
     cam_kind, meta, cam_table, cam_poly = lenses
     inv_f, gf2, inv_br, inv_er = derived
-    max_angle_cos = tests.max_angle_cos
-    border_margin = tests.border_margin
-    edge_margin = tests.edge_margin
-    depth_tol_rel = tests.depth_tol_rel
-    bilinear = tests.bilinear
-    max_views = tests.max_views
-    want_median = tests.want_median
+    max_angle_cos, border_margin, edge_margin = (tests.max_angle_cos, tests.border_margin,
+                                                 tests.edge_margin)
+    depth_tol_rel, bilinear, max_views, want_median = (tests.depth_tol_rel, tests.bilinear,
+                                                       tests.max_views, tests.want_median)
     for c in range(c0, c1):
         k = cand[c]
         Cx, Cy, Cz = view_C[k, 0], view_C[k, 1], view_C[k, 2]
@@ -739,31 +736,23 @@ def _chunk_views(cand, c0, c1, m, need, chunk, normal, views, lenses, tests, der
             rb = min((b - border_margin) * inv_br, 1.0)
             re = min((e - edge_margin) * inv_er, 1.0)
             w = cs * gk * inv_d * inv_d * max(rb, 1e-3) * max(re, 1e-3)
-            _add_sample(chunk, j, k, w, T, cs, dist, want_median)
+            la[j, 0] += w
+            la[j, 1] += w * T
+            la[j, 2] += w * T * T
+            la[j, 3] += 1.0
+            if want_median:
+                samples[j, lns[j]] = T
+            lns[j] += 1
             if lns[j] == max_views:
                 need -= 1
+            if w > lb[j, 0]:
+                lb[j, 0] = w
+                lk[j] = k
+                lb[j, 1] = T
+                lb[j, 2] = cs
+                lb[j, 3] = dist
         _add_counts(cnt, k, m, (n_use, n_sur, n_ang, n_out, n_bor, n_occ, n_edg, n_msk))
     return need
-
-
-@njit(inline="always", error_model="numpy")
-def _add_sample(chunk, j, k, w, T, cs, dist, want_median):
-    """Sample T (°C) of view k with weight w (view cosine cs, distance dist m) into texel
-    j's accumulators of the chunk (see _chunk_views)."""
-    _, la, lb, lk, lns, samples = chunk
-    la[j, 0] += w
-    la[j, 1] += w * T
-    la[j, 2] += w * T * T
-    la[j, 3] += 1.0
-    if want_median:
-        samples[j, lns[j]] = T
-    lns[j] += 1
-    if w > lb[j, 0]:
-        lb[j, 0] = w
-        lk[j] = k
-        lb[j, 1] = T
-        lb[j, 2] = cs
-        lb[j, 3] = dist
 
 
 @njit(inline="always", error_model="numpy")
