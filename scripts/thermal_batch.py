@@ -22,6 +22,8 @@ import math
 import os
 import sys
 import time
+from importlib import import_module
+from types import SimpleNamespace
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXIT_BAD_INPUT = 2
@@ -68,6 +70,24 @@ def load_extension():
     sys.modules["thermal3d"] = mod
     spec.loader.exec_module(mod)
     return mod
+
+
+#: The extension's modules the batch uses, by the name it uses for them.
+ENGINE = ("addon.errors", "addon.pipeline", "addon.background", "addon.cameras.bundler",
+          "addon.cameras.colmap", "addon.cameras.control", "addon.cameras.metashape",
+          "addon.cameras.rig", "addon.cameras.tandem", "addon.delivery.pointcloud",
+          "addon.images.masks", "addon.inspection.tasks", "addon.inspection.validation",
+          "addon.inspection.validation_job", "addon.texturing.projection",
+          "operators.gltf_export", "operators.survey_scene", "operators.thermal_scene")
+
+
+def engine(ext) -> SimpleNamespace:
+    """The modules of ENGINE (and addon.texturing.job as ``texturing``) from the package
+    ``ext`` (a checkout loaded as ``thermal3d``, or the installed extension,
+    ``bl_ext.<repository>.thermal3d``: its name is known only at run time)."""
+    mods = {name.rsplit(".", 1)[1]: import_module(f"{ext.__name__}.{name}") for name in ENGINE}
+    mods["texturing"] = import_module(f"{ext.__name__}.addon.texturing.job")
+    return SimpleNamespace(**mods)
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -251,20 +271,13 @@ def log(msg: str) -> None:
 
 
 def run(args) -> int:
-    ext = load_extension()
-    from importlib import import_module
-
-    import bpy as _bpy
-
-    if not hasattr(_bpy.types.Scene, "thermal3d_display"):
-        ext.register()  # a checkout, not an enabled extension: its settings and operators
-
-    errors = import_module(ext.__name__ + ".addon.errors")
-    SurveyError = errors.SurveyError
     import bpy
 
-    survey_scene = import_module(ext.__name__ + ".operators.survey_scene")
-    validation_job = import_module(ext.__name__ + ".addon.inspection.validation_job")
+    ext = load_extension()
+    if not hasattr(bpy.types.Scene, "thermal3d_display"):
+        ext.register()  # a checkout, not an enabled extension: its settings and operators
+    t3d = engine(ext)
+    SurveyError = t3d.errors.SurveyError
     t0 = time.perf_counter()
     out = os.path.abspath(args.out)
     blend = os.path.join(out, "model.blend")
@@ -273,8 +286,8 @@ def run(args) -> int:
                                                          "report.json")] if project else [])
     try:
         _check_rig_args(args, SurveyError)
-        points = validation_job.load_points(args.control, args.observations)
-        validating = validation_job.has_observations(points)
+        points = t3d.validation_job.load_points(args.control, args.observations)
+        validating = t3d.validation_job.has_observations(points)
         if validating and not project:
             if args.observations:
                 raise SurveyError("the validation report needs a projection.",
@@ -284,7 +297,7 @@ def run(args) -> int:
             log("--control: the control points carry T_obs, but without a projection "
                 "(--images with radiometric TIFFs) there is no validation report")
         if validating and project:
-            outputs += [os.path.join(out, n) for n in validation_job.FILES]
+            outputs += [os.path.join(out, n) for n in t3d.validation_job.FILES]
         if args.estimate_rig:
             outputs.append(os.path.abspath(args.estimate_rig))
         for path in outputs:
@@ -299,26 +312,26 @@ def run(args) -> int:
                               hint="Give the folder that holds the survey's images.")
         cams = os.path.abspath(args.cameras)
         rigged = bool(args.rig or args.estimate_rig)
-        network = _read_network(ext, cams, args, args.visible_images if rigged else args.images,
+        network = _read_network(t3d, cams, args, args.visible_images if rigged else args.images,
                                 with_points=not args.no_points)
         log(f"read {len(network.views)} cameras, {len(network.points)} points from "
             f"{network.source} ({time.perf_counter() - t0:.1f} s)")
-        markers_report = _markers(ext, cams, args.control, network)
+        markers_report = _markers(t3d, cams, args.control, network)
         if markers_report:
             log(f"markers: {markers_report['rms_px']:.2f} px RMS over "
                 f"{markers_report['count']} image measurements")
-        for m in network.messages:
-            log(m)
+        for msg in network.messages:
+            log(msg)
         rig_report, pending_rig = None, None
         if rigged:
-            network, rig_report, pending_rig = _rig(ext, args, network)
+            network, rig_report, pending_rig = _rig(t3d, args, network)
         # An empty factory scene that keeps preferences (and so an installed extension).
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
         scene = bpy.context.scene
-        objs = survey_scene.import_mesh(os.path.abspath(args.mesh),
-                                        "AS_STORED" if args.gltf_axes == "as-stored" else "SPEC")
-        coll = survey_scene.build_survey(scene, network, image_dir=args.images,
-                                         with_points=not args.no_points)
+        objs = t3d.survey_scene.import_mesh(
+            os.path.abspath(args.mesh), "AS_STORED" if args.gltf_axes == "as-stored" else "SPEC")
+        coll = t3d.survey_scene.build_survey(scene, network, image_dir=args.images,
+                                             with_points=not args.no_points)
         for o in objs:
             for c in list(o.users_collection):
                 c.objects.unlink(o)
@@ -332,15 +345,14 @@ def run(args) -> int:
         extra_report = {k: v for k, v in (("markers", markers_report), ("rig", rig_report))
                         if v}
         if project:
-            _project(ext, args, network, objs, coll, out, extra_report,
+            _project(t3d, args, network, objs, coll, out, extra_report,
                      points if validating else None)
         elif extra_report:
-            import_module(ext.__name__ + ".addon.inspection.tasks").write_json(
+            t3d.tasks.write_json(
                 os.path.join(out, "report.json"), extra_report, overwrite=args.overwrite)
         if pending_rig is not None:
             path, rig = pending_rig
-            import_module(ext.__name__ + ".addon.cameras.rig").write_rig(path, rig.offset,
-                                                                 rig.thermal_camera)
+            t3d.rig.write_rig(path, rig.offset, rig.thermal_camera)
             log(f"wrote the estimated rig offset to {path}")
         tmp = os.path.join(out, ".model.blend.tmp.blend")
         bpy.ops.wm.save_as_mainfile(filepath=tmp, compress=True, copy=True)
@@ -357,17 +369,15 @@ def run(args) -> int:
     return 0
 
 
-def _read_network(ext, path, args, image_dir, with_points=True):
+def _read_network(t3d, path, args, image_dir, with_points=True):
     """A camera network from a COLMAP model, a Bundler bundle.out or a Metashape XML."""
-    from importlib import import_module
 
     if path.lower().endswith(".xml"):
-        return import_module(ext.__name__ + ".addon.cameras.metashape").read_metashape(path)
+        return t3d.metashape.read_metashape(path)
     if path.lower().endswith(".out"):
-        return import_module(ext.__name__ + ".addon.cameras.bundler").read_bundler(
+        return t3d.bundler.read_bundler(
             path, list_path=args.image_list, image_dir=image_dir, image_size=args.image_size)
-    return import_module(ext.__name__ + ".addon.cameras.colmap").read_colmap(path,
-                                                                     with_points=with_points)
+    return t3d.colmap.read_colmap(path, with_points=with_points)
 
 
 RIG_DEFAULTS = {"pair": "name", "max_dt": 0.5, "time_offset": 0.0, "rig_scale": 1.0}
@@ -410,23 +420,19 @@ def _check_rig_args(args, SurveyError) -> None:
                           hint="Add --pair time, or leave --times out.")
 
 
-def _rig(ext, args, visible):
+def _rig(t3d, args, visible):
     """(thermal network, report.json's "rig", (path, Rig) to write or None) from the visible
     network and --rig, or --estimate-rig with --thermal-cameras."""
-    from importlib import import_module
-
-    tandem = import_module(ext.__name__ + ".addon.cameras.tandem")
-    rig_mod = import_module(ext.__name__ + ".addon.cameras.rig")
     vis_names = [v.name for v in visible.views]
     kw = dict(mode=args.pair, times_csv=args.times, visible_dir=args.visible_images,
               thermal_dir=args.images, max_dt=args.max_dt, time_offset=args.time_offset)
     estimation, pending = None, None
     if args.estimate_rig:
         tpath = os.path.abspath(args.thermal_cameras)
-        observed = _read_network(ext, tpath, args, args.images, with_points=False)
-        pairing = tandem.pair(vis_names, [v.name for v in observed.views], **kw,
-                              source=tpath)
-        rig, estimation = tandem.estimate(visible, observed, pairing, args.rig_scale)
+        observed = _read_network(t3d, tpath, args, args.images, with_points=False)
+        pairing = t3d.tandem.pair(vis_names, [v.name for v in observed.views], **kw,
+                                  source=tpath)
+        rig, estimation = t3d.tandem.estimate(visible, observed, pairing, args.rig_scale)
         rig.source = os.path.abspath(args.estimate_rig)
         estimation = dict(estimation, thermal_cameras=tpath, n_pairs=len(pairing.pairs),
                           unpaired_visible=pairing.unpaired_visible,
@@ -440,22 +446,22 @@ def _rig(ext, args, visible):
             f"RMS; rejected: {', '.join(estimation['rejected']) or 'none'}")
         pending = (rig.source, rig)
     else:
-        rig = rig_mod.read_rig(os.path.abspath(args.rig))
+        rig = t3d.rig.read_rig(os.path.abspath(args.rig))
     if args.images:
-        pairing = tandem.pair(vis_names, tandem.thermal_image_names(args.images), **kw)
-    thermal = tandem.derive(visible, rig, pairing, args.rig_scale)
+        pairing = t3d.tandem.pair(vis_names, t3d.tandem.thermal_image_names(args.images), **kw)
+    thermal = t3d.tandem.derive(visible, rig, pairing, args.rig_scale)
     times = None
     if args.pair == "time":
         times = os.path.abspath(args.times) if args.times else "exif"
-    report = tandem.rig_report(rig, pairing, thermal, args.rig_scale, args.pair, times,
-                               args.max_dt, args.time_offset)
+    report = t3d.tandem.rig_report(rig, pairing, thermal, args.rig_scale, args.pair, times,
+                                   args.max_dt, args.time_offset)
     report["estimated"] = estimation is not None
     if estimation is not None:
         report["estimation"] = estimation
     log(f"rig: {report['n_pairs']} thermal cameras from {rig.source}; unpaired: "
         f"{len(pairing.unpaired_visible)} visible, {len(pairing.unpaired_thermal)} thermal")
-    for m in report["messages"]:
-        log(m)
+    for msg in report["messages"]:
+        log(msg)
     return thermal, report, pending
 
 
@@ -465,96 +471,81 @@ def bpy_scene():
     return bpy.context.scene
 
 
-def _markers(ext, cams, control, network):
+def _markers(t3d, cams, control, network):
     """report.json's "markers": per-marker RMS (px) and count, overall RMS, from the survey
     file's markers (Metashape XML) measured in the images, their 3-D positions from the
     control CSV (else the file's references)."""
-    from importlib import import_module
 
     if not cams.lower().endswith(".xml"):
         if control:
             log("--control: image measurements of markers come from a Metashape XML; "
                 "this survey format has none, so no residuals")
         return None
-    metashape = import_module(ext.__name__ + ".addon.cameras.metashape")
-    markers = metashape.read_markers(cams)
+    markers = t3d.metashape.read_markers(cams)
     if not markers:
         return None
     cps = None
     if control:
         cps = {k: v["xyz"] for k, v in
-               import_module(ext.__name__ + ".addon.cameras.control").read_control(control).items()}
-    res = metashape.marker_residuals(network, markers, cps)
+               t3d.control.read_control(control).items()}
+    res = t3d.metashape.marker_residuals(network, markers, cps)
     return {"rms_px": res["rms_px"], "count": res["count"],
             "per_marker": {k: {"rms_px": v["rms_px"], "count": v["count"]}
                            for k, v in res["markers"].items()},
             "control": control}
 
 
-def _job_options(ext, args, uv):
+def _job_options(t3d, args, uv):
     """The job's options (addon.pipeline.JobOptions) from the command line; the files they
     name (materials, regions) read, so that a bad one fails before the run."""
-    from importlib import import_module
-
-    pipeline = import_module(ext.__name__ + ".addon.pipeline")
-    texturing = import_module(ext.__name__ + ".addon.texturing.job")
-    projection = import_module(ext.__name__ + ".addon.texturing.projection")
-    masks = import_module(ext.__name__ + ".addon.images.masks")
-    tasks = import_module(ext.__name__ + ".addon.inspection.tasks")
-    params = projection.ProjectionParams(max_angle=args.max_angle, blend=args.blend,
-                                         sampling=args.sampling, max_views=args.max_views)
-    spec = masks.MaskSpec(mode="threshold", threshold=args.mask_threshold) \
+    params = t3d.projection.ProjectionParams(max_angle=args.max_angle, blend=args.blend,
+                                             sampling=args.sampling, max_views=args.max_views)
+    spec = t3d.masks.MaskSpec(mode="threshold", threshold=args.mask_threshold) \
         if args.image_mask == "threshold" else None
-    tex = texturing.TexturingOptions(
+    tex = t3d.texturing.TexturingOptions(
         image_mask=spec, units=args.units, scale=args.scale, offset=args.offset,
         valid_range=tuple(args.valid_range) if args.valid_range else (None, None),
         mask_dir=args.masks, texture_size=args.texture_size, texel_size=args.texel_size,
         existing_uv=uv if args.keep_uvs else None, params=params)
     correction = None
     if args.emissivity is not None or args.materials is not None:
-        correction = pipeline.Correction(
+        correction = t3d.pipeline.Correction(
             reflected_C=args.reflected_temperature, emissivity=args.emissivity,
-            materials=tasks.load_material_map(args.materials) if args.materials else None,
+            materials=t3d.tasks.load_material_map(args.materials) if args.materials else None,
             model=args.correction, image_emissivity=args.image_emissivity,
             image_reflected_C=args.image_reflected_temperature,
             view_angle=bool(args.view_angle_correction),
             view_angle_model=args.view_angle_model, humidity_percent=args.humidity,
             atmosphere_C=args.atmosphere_temperature)
-    display = pipeline.Display(palette=args.palette, reverse=bool(args.reverse_palette),
-                               range_mode=args.range_mode,
-                               range=tuple(args.range) if args.range else None)
-    deliver = pipeline.Deliverables(
+    display = t3d.pipeline.Display(palette=args.palette, reverse=bool(args.reverse_palette),
+                                   range_mode=args.range_mode,
+                                   range=tuple(args.range) if args.range else None)
+    deliver = t3d.pipeline.Deliverables(
         viewer=bool(args.viewer), ortho=bool(args.ortho), ortho_pixel_mm=args.ortho_pixel,
         ortho_plane=tuple(args.ortho_plane) if args.ortho_plane else None,
         ortho_material=args.ortho_material, ortho_depth=args.ortho_depth,
         points=args.points, points_max_distance=args.points_max_distance)
-    return pipeline.JobOptions(texturing=tex, correction=correction, display=display,
-                               rois=tasks.load_rois(args.roi) if args.roi else None,
-                               rois_source=args.roi or "", deliverables=deliver)
+    return t3d.pipeline.JobOptions(texturing=tex, correction=correction, display=display,
+                                   rois=t3d.tasks.load_rois(args.roi) if args.roi else None,
+                                   rois_source=args.roi or "", deliverables=deliver)
 
 
-def _project(ext, args, network, objs, coll, out, extra_report=None, points=None) -> None:
+def _project(t3d, args, network, objs, coll, out, extra_report=None, points=None) -> None:
     """Project the radiometric images (addon.pipeline): temperature.exr, model.glb,
     report.json and the rest, and the textured object in the scene (saved with model.blend
     afterwards). ``extra_report`` (markers, rig) goes into report.json; with control
     ``points`` carrying T_obs, the validation report (validation.*) too."""
-    from importlib import import_module
-
-    pipeline = import_module(ext.__name__ + ".addon.pipeline")
-    background = import_module(ext.__name__ + ".addon.background")
-    thermal_scene = import_module(ext.__name__ + ".operators.thermal_scene")
-    gltf_export = import_module(ext.__name__ + ".operators.gltf_export")
-    SurveyError = import_module(ext.__name__ + ".addon.errors").SurveyError
-    V, F, uv = thermal_scene.mesh_arrays(objs, with_uv=True)
+    SurveyError = t3d.errors.SurveyError
+    V, F, uv = t3d.thermal_scene.mesh_arrays(objs, with_uv=True)
     if args.keep_uvs and uv is None:
         raise SurveyError("the mesh has no UV map to keep.", args.mesh,
                           hint="Leave out --keep-uvs to unwrap it.")
-    options = _job_options(ext, args, uv)
+    options = _job_options(t3d, args, uv)
     options.check()
     if args.points:
-        import_module(ext.__name__ + ".addon.delivery.pointcloud").read_ply(args.points)
-    pipeline.refuse_existing(out, options, args.overwrite)
-    mats = thermal_scene.triangle_materials(objs) if (
+        t3d.pointcloud.read_ply(args.points)
+    t3d.pipeline.refuse_existing(out, options, args.overwrite)
+    mats = t3d.thermal_scene.triangle_materials(objs) if (
         options.correction or options.rois or args.ortho_material) else None
     step = {"last": -1}
 
@@ -566,20 +557,20 @@ def _project(ext, args, network, objs, coll, out, extra_report=None, points=None
         return False
 
     exr = os.path.join(out, "temperature.exr")
-    job = background.drain(pipeline.job_steps(
+    job = t3d.background.drain(t3d.pipeline.job_steps(
         network, V, F, os.path.abspath(args.images), options, mats, exr_path=exr,
         overwrite=args.overwrite, log=log), progress)
-    obj = thermal_scene.add_thermal_object(job, objs, coll, bpy_scene(), exr, args.palette,
-                                           args.reverse_palette)
+    obj = t3d.thermal_scene.add_thermal_object(job, objs, coll, bpy_scene(), exr, args.palette,
+                                               args.reverse_palette)
     glb = os.path.join(out, "model.glb")
-    gltf_export.export_thermal_glb(obj, glb)
+    t3d.gltf_export.export_thermal_glb(obj, glb)
     log(f"wrote {glb}")
-    delivered = pipeline.deliver(job, V, F, network, out, options, glb, obj.name, mats,
-                                 overwrite=args.overwrite, log=log)
-    files = pipeline.write_files(job, out, options, overwrite=args.overwrite, log=log)
+    delivered = t3d.pipeline.deliver(job, V, F, network, out, options, glb, obj.name, mats,
+                                     overwrite=args.overwrite, log=log)
+    files = t3d.pipeline.write_files(job, out, options, overwrite=args.overwrite, log=log)
     extra = dict(extra_report or {})
     if points is not None:
-        extra["validation"] = _validation(ext, args, network, points, job.texturing, V, F,
+        extra["validation"] = _validation(t3d, args, network, points, job.texturing, V, F,
                                           out, job.shown if job.correction else None,
                                           job.correction)
     extra["outputs"] = {"exr": exr, "glb": glb, "blend": os.path.join(out, "model.blend"),
@@ -587,24 +578,20 @@ def _project(ext, args, network, objs, coll, out, extra_report=None, points=None
     for key, entry in delivered.items():
         extra["outputs"][key] = entry.pop("path")
         extra[key] = entry
-    report = pipeline.report(job, options, extra)
-    pipeline.write_report(os.path.join(out, "report.json"), report, overwrite=args.overwrite)
+    report = t3d.pipeline.report(job, options, extra)
+    t3d.pipeline.write_report(os.path.join(out, "report.json"), report, overwrite=args.overwrite)
     cov = report["coverage"]
     log(f"coverage {cov['fraction'] * 100:.1f} % of {cov['texels']} texels, "
         f"{cov['temperature_min_C']:.2f} .. {cov['temperature_max_C']:.2f} degC")
 
 
-def _validation(ext, args, network, points, result, V, F, out, corrected, correction):
+def _validation(t3d, args, network, points, result, V, F, out, corrected, correction):
     """validation.json/.csv/.png/.html in ``out`` and report.json's "validation": T_2D from
     the degC images the projection used, T_3D from the texture T (apparent temperature);
     with an emissivity correction, the corrected texture is validated too."""
-    from importlib import import_module
-
-    validation = import_module(ext.__name__ + ".addon.inspection.validation")
-    validation_job = import_module(ext.__name__ + ".addon.inspection.validation_job")
     t = time.perf_counter()
-    params = validation.ValidationParams(max_mesh_distance=args.max_control_distance,
-                                         max_angle=args.max_angle)
+    params = t3d.validation.ValidationParams(max_mesh_distance=args.max_control_distance,
+                                             max_angle=args.max_angle)
     parameters = {
         "T_3D texture": "T: the apparent temperature as projected (temperature.exr channel "
                         "T), no emissivity correction",
@@ -618,11 +605,11 @@ def _validation(ext, args, network, points, result, V, F, out, corrected, correc
         "observations": os.path.abspath(args.observations) if args.observations else None,
         "radiometric_correction": correction,
     }
-    entry = validation_job.run(points, network, result.images, V, F, result.atlas,
-                               result.channels["T"], out, parameters, overwrite=args.overwrite,
-                               params=params, texture_name="T (apparent temperature)",
-                               corrected_texture=corrected,
-                               corrected_name="T_corrected (emissivity-corrected)")
+    entry = t3d.validation_job.run(points, network, result.images, V, F, result.atlas,
+                                   result.channels["T"], out, parameters, overwrite=args.overwrite,
+                                   params=params, texture_name="T (apparent temperature)",
+                                   corrected_texture=corrected,
+                                   corrected_name="T_corrected (emissivity-corrected)")
     result.report["timings_s"]["validation"] = time.perf_counter() - t
     st = entry["statistics"]
     line = "; ".join(f"{k}: n {s['n']}, bias {_num(s['bias'])}, RMSE {_num(s['rmse'])} degC"
