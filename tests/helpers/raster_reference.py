@@ -12,29 +12,11 @@ from addon.texturing.raster import SUBPIXEL
 
 
 def rasterize_reference(atlas: Atlas, small_faces: bool = True, chunk: int = 1 << 18,
-              faces: np.ndarray | None = None) -> TexelSurface:
-    """Every texel whose centre lies inside a face's UV triangle.
-
-    ``faces`` (indices): only those faces (a tile of the atlas, see tile_faces); ``face``
-    still holds indices into the whole mesh, ``area`` is the subset's. A texel claimed by
-    faces of two tiles (only overlapping UVs) or an extra texel (below) taken by another
-    tile's face is then not detected: the caller's last write wins.
-
-    Exact and watertight: UVs are snapped to a 1/1024-texel fixed-point grid and tested with
-    integer edge functions; a centre on a shared edge or vertex goes to exactly one face by the
-    top-left rule (equivalent to moving the sample by (eps, eps²)). Work is done per (face,
-    texel row): the covered column span comes from the three edge inequalities, so the cost is
-    proportional to rows + covered texels. Barycentrics and positions come from the float64
-    UVs and vertices. Where UVs overlap (folded meshes, a user's own UV map) a texel is kept
-    for one of the faces only and counted in ``overlaps``. Texels come ordered by face.
-
-    ``small_faces``: a face whose UV triangle contains no texel centre (a sliver, or a chart
-    of one tiny face) would get no value at all, and bilinear filtering around it would read
-    the gutter of nothing. Such a face gets the texel under its UV centroid when no other face
-    has that texel; these ``extra`` texels are appended after the exact ones, with the face
-    centroid as position (bary 1/3, 1/3, 1/3), so for them only the texel centre UV differs
-    from the interpolated one.
-    """
+                        faces: np.ndarray | None = None) -> TexelSurface:
+    """Every texel whose centre lies inside a face's UV triangle: what
+    addon.texturing.atlas.rasterize returns (its docstring states the contract: fixed point,
+    top-left rule, ``faces`` subsets, overlaps, the ``small_faces`` extras), computed in
+    whole-array steps of about ``chunk`` texels."""
     if faces is not None:
         sub = np.asarray(faces, dtype=np.int64)
         part = Atlas(atlas.width, atlas.height, atlas.texel_size, atlas.vertices,
