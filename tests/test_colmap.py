@@ -921,7 +921,9 @@ def test_text_binary_bytes(copy_model):
                                     "..\\"])
 @pytest.mark.parametrize("ext", ["bin", "txt"])
 def test_image_names_outside_the_image_folder(net, tmp_path, prefix, ext):
-    bad = make_network(n=4, prefix=prefix)
+    bad = make_network(n=4)
+    for v in bad.views:   # (renamed after the fact: a CameraNetwork refuses such names)
+        v.name = prefix + v.name
     d = write_colmap(bad, str(tmp_path / "m"), binary=(ext == "bin"))
     line = image_line(os.path.join(d, "images.txt"), bad.views[0].name) if ext == "txt" \
         else None

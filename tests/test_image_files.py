@@ -168,3 +168,25 @@ def test_dunr_survey_matches_every_tiff():
     m = match_radiometric(network(*jpgs), tir)
     assert len(m.paths) == 45 and m.missing == [] and m.unused == []
     assert m.paths["22-18-41-880.jpg"] == os.path.join(tir, "22-18-41-880-radiometric.tiff")
+
+
+@pytest.mark.parametrize("name", ["../secret/secret.png", "a/../../secret/secret.png",
+                                  "..\\secret\\secret.png", "/abs/secret.png", "C:/secret.png",
+                                  "\\\\server\\share\\secret.png"])
+def test_find_image_never_leaves_the_folder(tmp_path, name):
+    """A name that points outside the image folder finds nothing there, even when the file
+    it names exists (outside) and a file of the same base name exists (inside)."""
+    images = tmp_path / "images"
+    touch(tmp_path, "secret/secret.png", "images/secret.png", "images/other.png")
+    assert os.path.isfile(tmp_path / "secret" / "secret.png")
+    assert find_image(str(images), name) is None
+    assert find_image(str(images), "secret.png") == str(images / "secret.png")
+
+
+@pytest.mark.parametrize("name", ["../x.png", "sub/../../x.png", "/x.png", "D:\\x.png", ""])
+def test_a_network_refuses_names_outside_the_image_folder(name):
+    """The last guard, whatever reader made the views: CameraNetwork itself refuses."""
+    with pytest.raises(SurveyError, match="outside the image folder"):
+        network("ok.png", name)
+    assert [v.name for v in network("ok.png", "sub/dir/x.png").views] == ["ok.png",
+                                                                         "sub/dir/x.png"]

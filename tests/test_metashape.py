@@ -190,6 +190,25 @@ def test_bad_input(tmp_path):
         read_metashape(_write(tmp_path, "<calibration/>"))
 
 
+@pytest.mark.parametrize("label", ["../secret/secret.png", "sub/../../x.png", "/etc/x.png",
+                                   "C:/photos/x.png", "..\\x.png", "\\\\server\\x.png", ""])
+def test_camera_labels_that_leave_the_image_folder_are_refused(tmp_path, label):
+    """A camera label is an image name: one that points outside the image folder refuses the
+    survey, naming the XML and the camera's line (nothing outside --images is read)."""
+    text = _xml().replace('label="img2"', f'label="{label}"')
+    path = _write(tmp_path, text)
+    with pytest.raises(SurveyError) as e:
+        read_metashape(path)
+    assert "outside the image folder" in str(e.value) and e.value.path == path
+    assert e.value.line == text.splitlines().index(
+        next(ln for ln in text.splitlines() if f'label="{label}"' in ln)) + 1
+
+
+def test_camera_labels_with_subfolders_are_fine(tmp_path):
+    text = _xml().replace('label="img2"', 'label="flight 1/img2.tif"')
+    assert "flight 1/img2.tif" in [v.name for v in read_metashape(_write(tmp_path, text)).views]
+
+
 def test_real_dunr_import():
     path = dunr("DUNR-ImgCoords-TIR.xml")
     net = read_metashape(path)

@@ -29,7 +29,6 @@ from __future__ import annotations
 import gc
 import itertools
 import os
-import re
 import warnings
 
 import numpy as np
@@ -38,7 +37,7 @@ from ..errors import SurveyError
 from ..images.files import find_image
 from ..images.size import image_size as _read_image_size
 from .models import CameraModel, radial_model_from_bundler
-from .network import CameraNetwork, View, check_pose
+from .network import CameraNetwork, View, check_image_name, check_pose
 
 HEADER = "# Bundle file v0.3"
 NOT_RECONSTRUCTED = "not reconstructed (f = 0)"
@@ -281,7 +280,6 @@ def _parse_bundle(text: str, path: str) -> _Parsed:
 
 # --------------------------------------------------------------------------- list.txt
 
-_DRIVE = re.compile(r"^[A-Za-z]:")
 
 
 def _read_list(list_path: str) -> tuple[list[str], list[int]]:
@@ -298,13 +296,7 @@ def _read_list(list_path: str) -> tuple[list[str], list[int]]:
             raise SurveyError(f"line {i} is empty; every line must name the image of one "
                               "camera.", list_path, i, "Remove the blank line or re-export.")
         name = t[0]
-        parts = re.split(r"[\\/]+", name)
-        if name.startswith(("/", "\\")) or _DRIVE.match(name) or os.path.isabs(name) \
-                or ".." in parts:
-            raise SurveyError(f"the image name '{name}' leaves the image folder (an absolute "
-                              "path or a '..' component).", list_path, i,
-                              "Image names must be relative to the image folder; edit "
-                              "list.txt so they are, and pass --images DIR.")
+        check_image_name(name, list_path, i)
         if name in seen:
             raise SurveyError(f"the image name '{name}' appears twice (lines {seen[name]} and "
                               f"{i}).", list_path, i,

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import SurveyError
 from .models import CameraModel
-from .network import CameraNetwork, View, check_pose
+from .network import CameraNetwork, View, check_image_name, check_pose
 
 #: COLMAP camera model id -> (name, number of parameters); checked against pycolmap in tests.
 MODEL_IDS: dict[int, tuple[str, int]] = {
@@ -404,15 +404,6 @@ def _read_points_txt(path: str) -> tuple[np.ndarray, np.ndarray]:
 
 # --------------------------------------------------------------------------- reading
 
-def _check_name(name: str, path: str, line=None) -> None:
-    norm = name.replace("\\", "/")
-    if norm.startswith("/") or (len(norm) > 1 and norm[1] == ":") or \
-            ".." in norm.split("/") or not norm.strip():
-        raise SurveyError(f"the image name '{name}' points outside the image folder.", path, line,
-                          "Image names must be relative paths inside the image folder; fix "
-                          "the name in the model.")
-
-
 def read_colmap(path: str | os.PathLike, with_points: bool = True) -> CameraNetwork:
     """Read a COLMAP model (see find_model for what ``path`` may be) into a CameraNetwork.
 
@@ -437,7 +428,7 @@ def read_colmap(path: str | os.PathLike, with_points: bool = True) -> CameraNetw
     seen = {}
     for rec in images:
         where = (f["images"], rec.line)
-        _check_name(rec.name, *where)
+        check_image_name(rec.name, *where)
         if rec.name in seen:
             raise SurveyError(f"the image name '{rec.name}' appears twice (image ids "
                               f"{seen[rec.name]} and {rec.image_id}).", *where,

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import SurveyError
 from .models import CameraModel
-from .network import CameraNetwork, View, check_pose
+from .network import CameraNetwork, View, check_image_name, check_pose
 
 __all__ = ["read_metashape", "read_calibration", "calibration_to_camera", "read_markers",
            "marker_residuals"]
@@ -292,6 +292,7 @@ def read_metashape(path, calibrations: dict | None = None) -> CameraNetwork:
     cams = chunk.find("cameras")
     for c in (cams.iter("camera") if cams is not None else []):
         label = c.attrib.get("label", f"camera{c.attrib.get('id')}")
+        check_image_name(label, path, c.line)
         if not _enabled(c):
             skipped["disabled"] = skipped.get("disabled", 0) + 1
             continue

@@ -18,6 +18,22 @@ from ..errors import SurveyError
 from .models import CameraModel
 
 
+def check_image_name(name: str, path=None, line=None) -> str:
+    """``name`` if it is a relative path that stays inside the image folder (no absolute
+    path, drive, UNC or ``..`` component, not empty); else SurveyError naming the survey
+    file ``path`` (and ``line``). Every reader checks its names with it, and CameraNetwork
+    refuses a view whose name fails it: nothing outside the folder the user gave is read."""
+    norm = str(name).replace("\\", "/")
+    parts = norm.split("/")
+    if not norm.strip() or norm.startswith("/") or (len(norm) > 1 and norm[1] == ":") \
+            or ".." in parts or "\x00" in norm:
+        raise SurveyError(f"the image name '{name}' points outside the image folder (an "
+                          "absolute path, a drive or a '..' component).", path, line,
+                          "Image names must be relative paths inside the image folder; fix "
+                          "the name in the survey file.")
+    return name
+
+
 def check_pose(R, t, path=None, line=None, name: str = "") -> tuple[np.ndarray, np.ndarray]:
     """Validate a world-to-camera pose and return it as float64 arrays.
 
@@ -145,6 +161,7 @@ class CameraNetwork:
     def __post_init__(self):
         self._by_name = {}
         for v in self.views:
+            check_image_name(v.name, self.source or None)
             if v.name in self._by_name:
                 raise SurveyError(f"the image name '{v.name}' appears twice.", self.source or None,
                                   hint="Each registered image needs a unique name; fix the "

@@ -18,11 +18,15 @@ IMAGE_EXTS = (".tif", ".tiff", ".jpg", ".jpeg", ".png", ".exr", ".bmp")
 def find_image(image_dir: str | None, name: str) -> str | None:
     """The file for survey image ``name`` in ``image_dir``: the relative path as written, then
     its base name, then any file with the same stem (case-insensitive) and an image
-    extension. None when there is none."""
+    extension. None when there is none, and for a name that would leave the folder (absolute,
+    a drive, a ``..`` component: the readers refuse those, see
+    addon.cameras.network.check_image_name)."""
     if not image_dir:
         return None
     rel = name.replace("\\", "/")
     parts = [p for p in rel.split("/") if p not in ("", ".")]
+    if not parts or ".." in parts or rel.startswith("/") or (len(rel) > 1 and rel[1] == ":"):
+        return None
     for cand in (os.path.join(image_dir, *parts), os.path.join(image_dir, parts[-1])):
         if os.path.isfile(cand):
             return cand
