@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import limits
 from .delivery import orthophoto, pointcloud, viewer
 from .display import colorbar, palettes
 from .errors import SurveyError
@@ -51,6 +52,21 @@ class Correction:
     view_angle_model: str = "fresnel"
     humidity_percent: float | None = None
     atmosphere_C: float | None = None
+
+    def check(self, names: dict | None = None) -> None:
+        """SurveyError for a value outside its physical range (addon.limits; ``names``: the
+        front end's name of each option)."""
+        if self.emissivity is not None:
+            limits.check("emissivity", self.emissivity, names)
+        for name, eps in (self.materials or {}).items():
+            try:
+                limits.check("material_emissivity", eps)
+            except SurveyError as e:
+                raise SurveyError(f"material '{name}': {e.message}", hint=e.hint) from None
+        limits.check("image_emissivity", self.image_emissivity, names)
+        for key in ("reflected_C", "image_reflected_C", "humidity_percent", "atmosphere_C"):
+            if getattr(self, key) is not None:
+                limits.check(key, getattr(self, key), names)
 
     def record(self) -> dict:
         """What was applied, with the same keys whatever front end applied it (report.json's
@@ -128,8 +144,11 @@ class JobOptions:
     rois_source: str = ""                # its file (for messages)
     deliverables: Deliverables = field(default_factory=Deliverables)
 
-    def check(self) -> None:
-        """SurveyError for a combination no job can carry out, before any work starts."""
+    def check(self, names: dict | None = None) -> None:
+        """SurveyError for a value outside its physical range (addon.limits) or a
+        combination no job can carry out, before any work starts. ``names``: how the front
+        end calls each option (limits key -> flag or property label)."""
+        self._check_numbers(names)
         try:
             palettes.palette_name(self.display.palette)
         except ValueError:
@@ -149,6 +168,48 @@ class JobOptions:
             if c.view_angle_model not in ANGLE_MODELS:
                 raise SurveyError(f"unknown view-angle model '{c.view_angle_model}'.",
                                   hint="Choose fresnel or glass-table.")
+
+    def _check_numbers(self, names) -> None:
+        """Every numeric option against its range (addon.limits)."""
+        t = self.texturing
+        if t.scale is not None or t.offset is not None:
+            limits.check("scale", t.scale, names)
+            limits.check("offset", t.offset, names)
+            if t.scale == 0:
+                raise SurveyError("a scale of 0 makes every pixel the same temperature.",
+                                  hint="°C = raw · scale + offset: give the camera's scale.")
+        lo, hi = t.valid_range
+        if lo is not None:
+            limits.check("valid_min", lo, names)
+        if hi is not None:
+            limits.check("valid_max", hi, names)
+        if lo is not None and hi is not None:
+            limits.check_range("valid_min", "valid_max", lo, hi, names)
+        if t.image_mask is not None and getattr(t.image_mask, "mode", "") == "threshold":
+            limits.check("mask_threshold", t.image_mask.threshold, names)
+        if t.texture_size is not None:
+            limits.check("texture_size", t.texture_size, names)
+        if t.texel_size is not None:
+            limits.check("texel_size", t.texel_size, names)
+        limits.check("max_angle", t.params.max_angle, names)
+        limits.check("max_views", t.params.max_views, names)
+        if self.correction is not None:
+            self.correction.check(names)
+        if self.display.range:
+            limits.check_range("range_min", "range_max", *self.display.range, names)
+        d = self.deliverables
+        if d.ortho:
+            limits.check("ortho_pixel_mm", d.ortho_pixel_mm, names)
+            if d.ortho_depth is not None:
+                limits.check("ortho_depth", d.ortho_depth, names)
+            if d.ortho_plane is not None:
+                for v in d.ortho_plane:
+                    limits.check("ortho_plane", v, names)
+                if not any(d.ortho_plane[3:]):
+                    raise SurveyError("the orthophoto plane's normal is (0, 0, 0).",
+                                      hint="Give the normal toward the viewer, e.g. 0 -1 0.")
+        if d.points is not None:
+            limits.check("points_max_distance", d.points_max_distance, names)
 
     def output_names(self) -> list[str]:
         """The files a job writes into its output folder (Blender's model.glb included)."""
@@ -194,6 +255,7 @@ def job_steps(network, V, F, image_dir: str, options: JobOptions, face_materials
     material, regions by material)."""
     log = log or (lambda msg: None)
     options.check()
+    ortho_faces(options.deliverables, face_materials)     # a material the mesh lacks
     opt = options
     result = yield from run_steps(network, V, F, image_dir, opt.texturing, exr_path=None,
                                   overwrite=overwrite, log=log)
@@ -260,6 +322,23 @@ def images_range(report_images: dict) -> tuple[float, float]:
     return palettes.range_mean_of_limits(lims)
 
 
+def ortho_faces(d: Deliverables, face_materials) -> np.ndarray | None:
+    """The faces the orthophoto's plane is fitted to: (F,) bool of those with
+    ``d.ortho_material``, None for all; SurveyError when no face has that material (asked
+    before the job: the hint lists the mesh's materials)."""
+    if not (d.ortho and d.ortho_material):
+        return None
+    faces = np.array([m == d.ortho_material for m in (face_materials or [])], bool)
+    if not faces.any():
+        names = sorted({m for m in (face_materials or []) if m})
+        hint = (f"The mesh's materials: {', '.join(names[:20])}"
+                + (f" and {len(names) - 20} more" if len(names) > 20 else "") + "."
+                if names else "The mesh has no materials: leave out the material to fit the "
+                              "plane to all faces, or give the plane.")
+        raise SurveyError(f"no face has the material '{d.ortho_material}'.", hint=hint)
+    return faces
+
+
 def deliver(job: JobResult, V, F, network, out: str, options: JobOptions, glb: str,
             name: str, face_materials=None, overwrite: bool = False, log=None) -> dict:
     """viewer.html (around ``glb``, the model Blender exported), ortho.tif / ortho.png and
@@ -278,13 +357,7 @@ def deliver(job: JobResult, V, F, network, out: str, options: JobOptions, glb: s
         log(f"wrote {html}")
         done["viewer"] = {"path": html}
     if d.ortho:
-        faces = None
-        if d.ortho_material:
-            faces = np.array([m == d.ortho_material for m in (face_materials or [])], bool)
-            if not faces.any():
-                raise SurveyError(f"no face has the material '{d.ortho_material}'.",
-                                  hint="Give one of the mesh's material names (" + ", ".join(
-                                      sorted(set(face_materials or []))[:10]) + ").")
+        faces = ortho_faces(d, face_materials)
         if d.ortho_plane:
             p = d.ortho_plane
             plane = orthophoto.Plane.from_normal(np.array(p[:3]), np.array(p[3:]))

@@ -47,6 +47,13 @@ def _survey_items(self, context):
     return items or [("NONE", "No survey", "Import a survey first")]
 
 
+#: The label of each checked setting (addon.limits keys), for the messages.
+LABELS = {"scale": "Scale", "offset": "Offset", "valid_min": "Valid Range Min °C",
+          "valid_max": "Valid Range Max °C", "texture_size": "Texture Size",
+          "texel_size": "Texel Size", "max_angle": "Max View Angle", "max_views": "Max Views",
+          "mask_threshold": "Mask Threshold"}
+
+
 class _ProjectSettings:
     """Settings and steps shared by the two projection operators (a mixin: Blender does not
     allow subclassing a registered operator)."""
@@ -65,8 +72,8 @@ class _ProjectSettings:
     offset: FloatProperty(name="Offset", default=0.0, description="°C = raw · scale + offset")
     use_valid_range: BoolProperty(name="Valid Range", default=False,
                                   description="Use only pixels within a temperature range")
-    valid_min: FloatProperty(name="Min °C", default=-30.0)
-    valid_max: FloatProperty(name="Max °C", default=200.0)
+    valid_min: FloatProperty(name="Min °C", default=-30.0, min=-273.15, max=3000.0)
+    valid_max: FloatProperty(name="Max °C", default=200.0, min=-273.15, max=3000.0)
     texture_size: IntProperty(name="Texture Size", default=0, min=0, max=16384,
                               description="Atlas size in texels (0: from the texel size)")
     texel_size: FloatProperty(name="Texel Size", default=0.0, min=0.0, unit="LENGTH",
@@ -111,11 +118,6 @@ class _ProjectSettings:
         if out.startswith("//") or not os.path.isabs(out):
             raise SurveyError("the output folder is relative to an unsaved .blend file.",
                               hint="Save the .blend first or choose an absolute folder.")
-        os.makedirs(out, exist_ok=True)
-        self._exr = os.path.join(out, "temperature.exr")
-        self._report = os.path.join(out, "report.json")
-        for p in (self._exr, self._report):
-            check_new(p, self.overwrite, hint=OVERWRITE_HINT, folder=False)
         V, F = thermal_scene.mesh_arrays([context.active_object])
         units = None if self.units in ("AUTO", "LINEAR") else self.units
         opts = TexturingOptions(
@@ -131,6 +133,12 @@ class _ProjectSettings:
         display = context.scene.thermal3d_display
         self._options = pipeline.JobOptions(texturing=opts, display=pipeline.Display(
             palette=display.palette, reverse=display.reverse))
+        self._options.check(LABELS)         # every value in its range before any work
+        os.makedirs(out, exist_ok=True)
+        self._exr = os.path.join(out, "temperature.exr")
+        self._report = os.path.join(out, "report.json")
+        for p in (self._exr, self._report):
+            check_new(p, self.overwrite, hint=OVERWRITE_HINT, folder=False)
         # names, not references: the scene may change (undo, deletions) while a job runs
         self._source_name = context.active_object.name
         self._coll_name = coll.name

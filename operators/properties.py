@@ -100,7 +100,7 @@ class Thermal3DMaterialEmissivity(bpy.types.PropertyGroup):
 class Thermal3DRadiometrySettings(bpy.types.PropertyGroup):
     emissivity: FloatProperty(name="Emissivity", default=0.95, min=0.01, max=1.0, precision=3,
                               description="Emissivity of surfaces without a material entry")
-    reflected_C: FloatProperty(name="Reflected T (°C)", default=20.0,
+    reflected_C: FloatProperty(name="Reflected T (°C)", default=20.0, min=-273.15, max=3000.0,
                                description="Reflected apparent temperature (ASTM E1862)")
     image_emissivity: FloatProperty(name="Image ε", default=1.0, min=0.01, max=1.0,
                                     precision=3,
@@ -108,14 +108,15 @@ class Thermal3DRadiometrySettings(bpy.types.PropertyGroup):
     use_image_reflected: BoolProperty(name="Image Reflected T", default=False,
                                       description="The images were computed with another "
                                                   "reflected temperature")
-    image_reflected_C: FloatProperty(name="Image Reflected T (°C)", default=20.0)
+    image_reflected_C: FloatProperty(name="Image Reflected T (°C)", default=20.0,
+                                     min=-273.15, max=3000.0)
     model: EnumProperty(name="Model", default="BAND",
                         items=[("BAND", "8-14 µm Band", "Planck radiance over the LWIR band"),
                                ("BROADBAND", "Broadband", "Stefan-Boltzmann, σT⁴")])
     use_atmosphere: BoolProperty(name="Atmosphere", default=False,
                                  description="Correct the atmospheric transmission over each "
                                              "texel's camera distance (FLIR model)")
-    atmosphere_C: FloatProperty(name="Air T (°C)", default=10.0)
+    atmosphere_C: FloatProperty(name="Air T (°C)", default=10.0, min=-100.0, max=100.0)
     humidity: FloatProperty(name="Humidity (%)", default=70.0, min=0.0, max=100.0)
     view_angle: BoolProperty(name="View-Angle Emissivity", default=False,
                              description="Emissivity at each texel's view angle")

@@ -71,6 +71,12 @@ def corrected_texture(obj, settings) -> tuple[np.ndarray, dict]:
     return out, correction.record()
 
 
+#: The label of each checked setting (addon.limits keys), for the messages.
+LABELS = {"emissivity": "Emissivity", "image_emissivity": "Image ε",
+          "reflected_C": "Reflected T (°C)", "image_reflected_C": "Image Reflected T (°C)",
+          "humidity_percent": "Humidity (%)", "atmosphere_C": "Air T (°C)"}
+
+
 def correction_of(settings) -> pipeline.Correction:
     """The scene's Radiometry settings as the pipeline's correction: the one the batch's flags
     give for the same values (Blender keeps float properties in single precision: 0.9 is
@@ -78,7 +84,7 @@ def correction_of(settings) -> pipeline.Correction:
     def typed(v):
         return float(np.format_float_positional(np.float32(v), unique=True, trim="-"))
 
-    return pipeline.Correction(
+    c = pipeline.Correction(
         reflected_C=typed(settings.reflected_C), emissivity=typed(settings.emissivity),
         materials={e.material: typed(e.emissivity) for e in settings.materials if e.material},
         model=settings.model.lower(), image_emissivity=typed(settings.image_emissivity),
@@ -89,6 +95,8 @@ def correction_of(settings) -> pipeline.Correction:
         else "fresnel",
         humidity_percent=typed(settings.humidity) if settings.use_atmosphere else None,
         atmosphere_C=typed(settings.atmosphere_C) if settings.use_atmosphere else None)
+    c.check(LABELS)
+    return c
 
 
 class THERMAL3D_OT_correction_apply(bpy.types.Operator):

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import math
 import os
 import sys
 import time
@@ -73,12 +72,28 @@ def load_extension():
 
 
 #: The extension's modules the batch uses, by the name it uses for them.
-ENGINE = ("addon.errors", "addon.pipeline", "addon.background", "addon.cameras.bundler",
-          "addon.cameras.colmap", "addon.cameras.control", "addon.cameras.metashape",
-          "addon.cameras.rig", "addon.cameras.tandem", "addon.delivery.pointcloud",
-          "addon.images.masks", "addon.inspection.tasks", "addon.inspection.validation",
-          "addon.inspection.validation_job", "addon.texturing.projection",
-          "operators.gltf_export", "operators.survey_scene", "operators.thermal_scene")
+ENGINE = ("addon.errors", "addon.limits", "addon.pipeline", "addon.background",
+          "addon.cameras.bundler", "addon.cameras.colmap", "addon.cameras.control",
+          "addon.cameras.metashape", "addon.cameras.rig", "addon.cameras.tandem",
+          "addon.delivery.pointcloud", "addon.images.masks", "addon.inspection.tasks",
+          "addon.inspection.validation", "addon.inspection.validation_job",
+          "addon.texturing.projection", "operators.gltf_export", "operators.survey_scene",
+          "operators.thermal_scene")
+
+
+#: The flag of each checked option (addon.limits keys), for the messages.
+FLAGS = {"scale": "--scale", "offset": "--offset", "valid_min": "--valid-range MIN",
+         "valid_max": "--valid-range MAX", "mask_threshold": "--mask-threshold",
+         "texture_size": "--texture-size", "texel_size": "--texel-size",
+         "max_angle": "--max-angle", "max_views": "--max-views", "emissivity": "--emissivity",
+         "image_emissivity": "--image-emissivity", "reflected_C": "--reflected-temperature",
+         "image_reflected_C": "--image-reflected-temperature", "humidity_percent": "--humidity",
+         "atmosphere_C": "--atmosphere-temperature", "range_min": "--range MIN",
+         "range_max": "--range MAX", "ortho_pixel_mm": "--ortho-pixel",
+         "ortho_depth": "--ortho-depth", "ortho_plane": "--ortho-plane",
+         "points_max_distance": "--points-max-distance",
+         "max_control_distance": "--max-control-distance", "max_dt": "--max-dt",
+         "time_offset": "--time-offset", "rig_scale": "--rig-scale"}
 
 
 def engine(ext) -> SimpleNamespace:
@@ -286,6 +301,12 @@ def run(args) -> int:
                                                          "report.json")] if project else [])
     try:
         _check_rig_args(args, SurveyError)
+        for key in ("max_control_distance", "max_dt", "time_offset", "rig_scale"):
+            t3d.limits.check(key, getattr(args, key), FLAGS)
+        # every option checked, and the files they name read, before any work
+        options = _job_options(t3d, args) if project else None
+        if options is not None:
+            options.check(FLAGS)
         points = t3d.validation_job.load_points(args.control, args.observations)
         validating = t3d.validation_job.has_observations(points)
         if validating and not project:
@@ -345,7 +366,7 @@ def run(args) -> int:
         extra_report = {k: v for k, v in (("markers", markers_report), ("rig", rig_report))
                         if v}
         if project:
-            _project(t3d, args, network, objs, coll, out, extra_report,
+            _project(t3d, args, options, network, objs, coll, out, extra_report,
                      points if validating else None)
         elif extra_report:
             t3d.tasks.write_json(
@@ -412,9 +433,6 @@ def _check_rig_args(args, SurveyError) -> None:
     for k, v in RIG_DEFAULTS.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
-    if not (math.isfinite(args.rig_scale) and args.rig_scale > 0):
-        raise SurveyError(f"--rig-scale must be > 0 world units per metre, not "
-                          f"{args.rig_scale:g}.", hint="Give 1 for a survey in metres.")
     if args.times and args.pair != "time":
         raise SurveyError("--times is for pairing by capture time.", args.times,
                           hint="Add --pair time, or leave --times out.")
@@ -495,18 +513,19 @@ def _markers(t3d, cams, control, network):
             "control": control}
 
 
-def _job_options(t3d, args, uv):
+def _job_options(t3d, args):
     """The job's options (addon.pipeline.JobOptions) from the command line; the files they
     name (materials, regions) read, so that a bad one fails before the run."""
     params = t3d.projection.ProjectionParams(max_angle=args.max_angle, blend=args.blend,
                                              sampling=args.sampling, max_views=args.max_views)
+    t3d.limits.check("mask_threshold", args.mask_threshold, FLAGS)
     spec = t3d.masks.MaskSpec(mode="threshold", threshold=args.mask_threshold) \
         if args.image_mask == "threshold" else None
     tex = t3d.texturing.TexturingOptions(
         image_mask=spec, units=args.units, scale=args.scale, offset=args.offset,
         valid_range=tuple(args.valid_range) if args.valid_range else (None, None),
         mask_dir=args.masks, texture_size=args.texture_size, texel_size=args.texel_size,
-        existing_uv=uv if args.keep_uvs else None, params=params)
+        params=params)
     correction = None
     if args.emissivity is not None or args.materials is not None:
         correction = t3d.pipeline.Correction(
@@ -530,7 +549,8 @@ def _job_options(t3d, args, uv):
                                    rois_source=args.roi or "", deliverables=deliver)
 
 
-def _project(t3d, args, network, objs, coll, out, extra_report=None, points=None) -> None:
+def _project(t3d, args, options, network, objs, coll, out, extra_report=None,
+             points=None) -> None:
     """Project the radiometric images (addon.pipeline): temperature.exr, model.glb,
     report.json and the rest, and the textured object in the scene (saved with model.blend
     afterwards). ``extra_report`` (markers, rig) goes into report.json; with control
@@ -540,8 +560,7 @@ def _project(t3d, args, network, objs, coll, out, extra_report=None, points=None
     if args.keep_uvs and uv is None:
         raise SurveyError("the mesh has no UV map to keep.", args.mesh,
                           hint="Leave out --keep-uvs to unwrap it.")
-    options = _job_options(t3d, args, uv)
-    options.check()
+    options.texturing.existing_uv = uv if args.keep_uvs else None
     if args.points:
         t3d.pointcloud.read_ply(args.points)
     t3d.pipeline.refuse_existing(out, options, args.overwrite)

@@ -116,3 +116,39 @@ def test_bad_max_views_is_refused(job, tmp_path):
     r = _refused(job[0], out, "--max-views", "-1")
     assert r.returncode == 2 and "--max-views" in r.stderr and "every view" in r.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize("flags, named", [
+    (("--max-angle", "120"), "--max-angle"), (("--max-angle", "0"), "--max-angle"),
+    (("--max-angle", "nan"), "--max-angle"),
+    (("--emissivity", "0", "--reflected-temperature", "20"), "--emissivity"),
+    (("--emissivity", "-0.5", "--reflected-temperature", "20"), "--emissivity"),
+    (("--emissivity", "2", "--reflected-temperature", "20"), "--emissivity"),
+    (("--emissivity", "0.9", "--reflected-temperature", "-300"), "--reflected-temperature"),
+    (("--emissivity", "0.9", "--reflected-temperature", "20", "--humidity", "140",
+      "--atmosphere-temperature", "10"), "--humidity"),
+    (("--range", "30", "10"), "--range"), (("--range-mode", "manual"), "--range"),
+    (("--texel-size", "0"), "--texel-size"), (("--ortho", "--ortho-pixel", "-5"),
+                                               "--ortho-pixel"),
+    (("--image-mask", "threshold", "--mask-threshold", "1.5"), "--mask-threshold"),
+    (("--valid-range", "50", "-20"), "--valid-range"), (("--max-control-distance", "0"),
+                                                        "--max-control-distance"),
+])
+def test_values_outside_their_physical_range_are_refused_before_any_work(job, tmp_path, flags,
+                                                                        named):
+    """Exit 2, one message naming the flag, no traceback, nothing written (not even the
+    output folder), before the survey is read."""
+    out = tmp_path / "refused"
+    r = _refused(job[0], out, *flags)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert named in r.stderr and "Traceback" not in r.stderr
+    assert "read " not in r.stderr and "projection" not in r.stderr
+    assert not out.exists()
+
+
+def test_an_orthophoto_material_the_mesh_lacks_is_refused_before_the_projection(job, tmp_path):
+    out = tmp_path / "nope"
+    r = _refused(job[0], out, "--ortho", "--ortho-material", "NOPE")
+    assert r.returncode == 2 and "NOPE" in r.stderr and "Traceback" not in r.stderr
+    assert "()" not in r.stderr and "material" in r.stderr
+    assert "projection 10 %" not in r.stderr and not (out / "temperature.exr").exists()

@@ -110,6 +110,24 @@ def test_operator_projects_active_mesh(blank, small_survey, tmp_path):
     assert np.array_equal(again.view(np.uint32), T.view(np.uint32))  # deterministic
 
 
+def test_settings_outside_their_range_are_refused_before_any_work(blank, small_survey,
+                                                                  tmp_path):
+    """What a property's own limits cannot catch (a valid range upside down) is refused by
+    name before any work: nothing written, not even the output folder."""
+    bpy = blank
+    bpy.ops.thermal3d.import_colmap(directory=small_survey["sparse"], import_points=False)
+    bpy.ops.thermal3d.import_mesh(filepath=small_survey["mesh"])
+    mesh = next(o for o in bpy.data.objects if o.type == "MESH")
+    bpy.context.view_layer.objects.active = mesh
+    survey = next(c.name for c in bpy.data.collections if "thermal3d_survey" in c)
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError, match=r"Valid Range Min °C \(50\) must be below"):
+        bpy.ops.thermal3d.project(survey=survey, image_dir=small_survey["colmap_celsius"],
+                                  output_dir=str(out), use_valid_range=True, valid_min=50.0,
+                                  valid_max=-20.0)
+    assert not out.exists()
+
+
 def test_interactive_projection_runs_on_a_worker_thread(blank, ext, small_survey, tmp_path):
     """What the interactive operator does, step by step, from the installed extension: the
     kernels' preparation job (started at enable in an interactive session), a projection

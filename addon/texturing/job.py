@@ -20,8 +20,8 @@ import numpy as np
 
 from .. import __version__
 from ..background import drain, relay
-from ..cameras.rig import exif_time
 from ..cameras.network import CameraNetwork
+from ..cameras.rig import exif_time
 from ..compute.parallel import thread_count
 from ..errors import SurveyError
 from ..formats.exr import write_exr

@@ -353,6 +353,9 @@ def _check_params(params: ProjectionParams) -> None:
     """ValueError for a blend, sampling, max_views or edge margin the kernels cannot do."""
     if params.blend not in ("weighted", "best", "median"):
         raise ValueError(f"unknown blend mode {params.blend!r}")
+    if not 0.0 < float(params.max_angle) < 90.0:
+        raise ValueError(f"max_angle must be between 0 and 90 degrees (exclusive), not "
+                         f"{params.max_angle!r}")
     if params.sampling not in ("bilinear", "nearest"):
         raise ValueError(f"unknown sampling {params.sampling!r}")
     if int(params.max_views) != params.max_views or params.max_views < 0:
