@@ -256,6 +256,8 @@ def job_steps(network, V, F, image_dir: str, options: JobOptions, face_materials
     log = log or (lambda msg: None)
     options.check()
     ortho_faces(options.deliverables, face_materials)     # a material the mesh lacks
+    if options.rois:
+        tasks.check_rois(options.rois, len(F), face_materials, options.rois_source)
     opt = options
     result = yield from run_steps(network, V, F, image_dir, opt.texturing, exr_path=None,
                                   overwrite=overwrite, log=log)

@@ -173,6 +173,9 @@ def test_batch_validation_input_errors(survey, points, tmp_path):
     control = _write_control(tmp_path / "c.csv", [(k, *p, t)], "id,x,y,z")
     obs = tmp_path / "obs.csv"
     obs.write_text(f"Point ID,T_obs (degC)\n{k},10\nQ9_rubber,3\n")
+    latin1 = tmp_path / "latin1.csv"
+    latin1.write_bytes(f"Point ID,T_obs (degC)\n{k}_caf\xe9,10\n".encode("latin-1"))
+    dup = _write_control(tmp_path / "dup.csv", [("P1", *p, t), ("P1", *p, t)], "id,x,y,z")
     out = tmp_path / "out"
     base = ["--cameras", survey["sparse"], "--mesh", survey["mesh"], "--out", out]
     cases = [
@@ -181,7 +184,11 @@ def test_batch_validation_input_errors(survey, points, tmp_path):
         (["--control", control, "--observations", obs, "--images", survey["colmap_ck"]],
          f"{obs}:3: the observation 'Q9_rubber' matches no control point id"),
         (["--control", control, "--observations", tmp_path / "missing.csv", "--images",
-          survey["colmap_ck"]], "cannot read the temperature observations"),
+          survey["colmap_ck"]], "missing.csv: the temperature observation file does not exist"),
+        (["--control", control, "--observations", latin1, "--images", survey["colmap_ck"]],
+         f"{latin1}:2: the temperature observation file is not UTF-8 text"),
+        (["--control", dup, "--images", survey["colmap_ck"]],
+         f"{dup}:3: the point id 'P1' appears twice (lines 2 and 3)"),
     ]
     for extra, words in cases:
         r = batch(*base, *extra)

@@ -36,6 +36,7 @@ import numpy as np
 from ..errors import SurveyError
 from ..images.files import find_image
 from ..images.size import image_size as _read_image_size
+from ..inputs import read_text
 from .models import CameraModel, radial_model_from_bundler
 from .network import CameraNetwork, View, check_image_name, check_pose
 
@@ -48,23 +49,6 @@ _SIZE_HINT = ("Bundler files do not store image sizes: pass --images DIR with th
 
 
 # --------------------------------------------------------------------------- reading files
-
-def _read_text(path: str, what: str, hint: str) -> str:
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read()
-    except FileNotFoundError:
-        raise SurveyError(f"the {what} does not exist.", path, hint=hint) from None
-    except IsADirectoryError:
-        raise SurveyError(f"this is a folder, not the {what}.", path, hint=hint) from None
-    except OSError as e:
-        raise SurveyError(f"cannot read the {what} ({e.strerror or e}).", path,
-                          hint="Check that it exists and that you may read it.") from None
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        return data.decode("latin-1")
-
 
 def _find_list(bundle_path: str) -> str:
     folder = os.path.dirname(bundle_path)
@@ -283,8 +267,8 @@ def _parse_bundle(text: str, path: str) -> _Parsed:
 
 
 def _read_list(list_path: str) -> tuple[list[str], list[int]]:
-    text = _read_text(list_path, "image list (list.txt)",
-                      "Give the list.txt that came with the Bundler file.")
+    text = read_text(list_path, "the image list (list.txt)",
+                     "Give the list.txt that came with the Bundler file.", fallback="latin-1")
     lines = text.splitlines()
     while lines and not lines[-1].strip():
         lines.pop()
@@ -331,8 +315,9 @@ def read_bundler(bundle_path, list_path=None, image_dir=None,
     camera's 0-based index in the file + 1.
     """
     bundle_path = _resolve_bundle(os.fspath(bundle_path))
-    text = _read_text(bundle_path, "Bundler file",
-                      "Give the bundle.out exported by the reconstruction software.")
+    text = read_text(bundle_path, "the Bundler file",
+                     "Give the bundle.out exported by the reconstruction software.",
+                     fallback="latin-1")
     parsed = _parse_bundle(text, bundle_path)
     list_path = os.fspath(list_path) if list_path is not None else _find_list(bundle_path)
     names, name_lines = _read_list(list_path)

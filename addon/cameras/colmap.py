@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import SurveyError
+from ..inputs import read_text
 from .models import CameraModel
 from .network import CameraNetwork, View, check_image_name, check_pose
 
@@ -289,15 +290,7 @@ def _check_rigs_frames_txt(path: str, frames: bool) -> None:
 
 def _text_lines(path: str):
     """(line number, tokens) for each data line of a COLMAP text file."""
-    try:
-        with open(path, "r", encoding="utf-8") as f:
-            text = f.read()
-    except UnicodeDecodeError:
-        raise SurveyError("the file is not UTF-8 text.", path,
-                          hint="Is this a binary model with a .txt name? Re-export it.") from None
-    except OSError as e:
-        raise SurveyError(f"cannot read the file ({e.strerror}).", path,
-                          hint="Check that it exists and that you may read it.") from None
+    text = read_text(path, "the file", "Is this a binary model with a .txt name? Re-export it.")
     for no, line in enumerate(text.split("\n"), 1):
         s = line.strip()
         if s and not s.startswith("#"):
@@ -370,14 +363,8 @@ def _check_images_txt(path: str) -> list[_ImageRecord]:
 
 def _text_lines_keep_empty_points(path: str):
     """images.txt: two lines per image, the second (points) may be empty."""
-    try:
-        with open(path, "r", encoding="utf-8") as f:
-            raw = f.read().split("\n")
-    except UnicodeDecodeError:
-        raise SurveyError("the file is not UTF-8 text.", path,
-                          hint="Is this a binary model with a .txt name? Re-export it.") from None
-    except OSError as e:
-        raise SurveyError(f"cannot read the file ({e.strerror}).", path) from None
+    raw = read_text(path, "the file",
+                    "Is this a binary model with a .txt name? Re-export it.").split("\n")
     body = [(no, ln) for no, ln in enumerate(raw, 1) if not ln.lstrip().startswith("#")]
     # Drop trailing blank lines; keep blank lines in the body (empty point lists).
     while body and not body[-1][1].strip():

@@ -8,10 +8,12 @@ columns are id, x, y, z[, T_obs]. Coordinates in the survey's frame (metres), T_
 from __future__ import annotations
 
 import csv
+import io
 
 import numpy as np
 
 from ..errors import SurveyError
+from ..inputs import read_text
 
 
 def _col(header, *keys):
@@ -24,12 +26,9 @@ def _col(header, *keys):
 
 def read_control(path: str) -> dict[str, dict]:
     """{id: {"xyz": (3,) float64, "accuracy": float | None, "T_obs": float | None}}."""
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as f:
-            rows = [r for r in csv.reader(f) if r and any(c.strip() for c in r)]
-    except OSError as e:
-        raise SurveyError(f"cannot read the control points ({e.strerror}).", path,
-                          hint="Give a CSV with id, x, y, z columns.") from None
+    text = read_text(path, "the control point file", "Give a CSV with id, x, y, z columns.")
+    rows = [r for r in csv.reader(io.StringIO(text, newline=""))
+            if r and any(c.strip() for c in r)]
     if not rows:
         raise SurveyError("the control point file is empty.", path,
                           hint="Give a CSV with id, x, y, z columns.")
@@ -47,8 +46,17 @@ def read_control(path: str) -> dict[str, dict]:
         it = _col(header, "t_obs", "tobs", "temperature")
     else:
         ix, iy, iz, ia, it = 1, 2, 3, None, (4 if len(rows[0]) > 4 else None)
-    out = {}
+    out, lines = {}, {}
     for k, r in enumerate(body, start):
+        pid = r[0].strip()
+        if not pid:
+            raise SurveyError("this row has no point id.", path, k,
+                              hint="Give every control point an id in the first column.")
+        if pid in lines:
+            raise SurveyError(f"the point id '{pid}' appears twice (lines {lines[pid]} and "
+                              f"{k}).", path, k, hint="Give each control point its own id, or "
+                                                      "remove the duplicate row.")
+        lines[pid] = k
         try:
             xyz = np.array([float(r[ix]), float(r[iy]), float(r[iz])])
             acc = float(r[ia]) if ia is not None and ia < len(r) and r[ia].strip() else None
@@ -58,5 +66,5 @@ def read_control(path: str) -> dict[str, dict]:
                               hint="Fix the row or remove it.") from None
         if not np.all(np.isfinite(xyz)):
             raise SurveyError("this row has NaN or infinite coordinates.", path, k)
-        out[r[0].strip()] = {"xyz": xyz, "accuracy": acc, "T_obs": tob}
+        out[pid] = {"xyz": xyz, "accuracy": acc, "T_obs": tob}
     return out

@@ -98,9 +98,16 @@ def _parse(path) -> _Node:
         if texts:
             texts[-1].append(s)
 
+    def doctype(name, *_):
+        # Metashape never writes one; its entities would change numbers silently (and
+        # nested ones can expand without bound)
+        raise SurveyError("the XML declares a document type (DOCTYPE) with entities, which "
+                          "Metashape never writes.", path, p.CurrentLineNumber, _REEXPORT)
+
     p.StartElementHandler = start
     p.EndElementHandler = end
     p.CharacterDataHandler = chars
+    p.StartDoctypeDeclHandler = doctype
     try:
         p.Parse(data, True)
     except expat.ExpatError as exc:
@@ -141,22 +148,33 @@ def _enabled(node: _Node) -> bool:
 _TERMS = ("f", "cx", "cy", "b1", "b2", "k1", "k2", "k3", "k4", "p1", "p2", "p3", "p4")
 
 
+def _resolution(res: _Node, path, whose: str) -> tuple[int, int]:
+    """(width, height) of a ``<resolution width=".." height=".."/>``, whole numbers."""
+    try:
+        return int(res.attrib["width"]), int(res.attrib["height"])
+    except (KeyError, ValueError):
+        raise SurveyError(f"{whose} image resolution is not two whole numbers "
+                          f"(width={res.attrib.get('width')!r}, "
+                          f"height={res.attrib.get('height')!r}).", path, res.line,
+                          _REEXPORT) from None
+
+
 def _calibration(node: _Node, path) -> dict:
     """A ``<calibration>`` element -> dict of width, height, projection and the terms."""
     cal = {t: _num(node.find(t), path) for t in _TERMS}
     res = node.find("resolution")
     w = node.find("width")
     h = node.find("height")
-    try:
-        if res is not None:
-            cal["width"], cal["height"] = int(res.attrib["width"]), int(res.attrib["height"])
-        elif w is not None and h is not None:
+    if res is not None:
+        cal["width"], cal["height"] = _resolution(res, path, "the calibration's")
+    elif w is not None and h is not None:
+        try:
             cal["width"], cal["height"] = int(w.text), int(h.text)
-        else:
-            cal["width"] = cal["height"] = None
-    except (KeyError, ValueError):
-        raise SurveyError("the calibration's image resolution is not two whole numbers.",
-                          path, (res or node).line, _REEXPORT)
+        except ValueError:
+            raise SurveyError("the calibration's image resolution is not two whole numbers.",
+                              path, w.line, _REEXPORT) from None
+    else:
+        cal["width"] = cal["height"] = None
     if node.find("f") is None and node.find("fy") is not None:  # PhotoScan 1.0-1.2
         fx, fy = _num(node.find("fx"), path), _num(node.find("fy"), path)
         cal["f"], cal["b1"], cal["b2"] = fy, fx - fy, _num(node.find("skew"), path)
@@ -315,7 +333,7 @@ def read_metashape(path, calibrations: dict | None = None) -> CameraNetwork:
                 cal = _calibration(cal_node, path)
             res = s.find("resolution")
             if cal.get("width") is None and res is not None:
-                cal["width"], cal["height"] = int(res.attrib["width"]), int(res.attrib["height"])
+                cal["width"], cal["height"] = _resolution(res, path, f"sensor {sid}'s")
             if s.attrib.get("type", "frame") != "frame":
                 cal["type"] = s.attrib["type"].lower()
             cams_cache[sid] = calibration_to_camera(cal, path, s.attrib.get("label", sid))
@@ -368,6 +386,8 @@ def read_markers(path) -> dict:
         if ref is not None and all(k in ref.attrib for k in "xyz"):
             try:
                 xyz = np.array([float(ref.attrib[k]) for k in "xyz"])
+                if not np.all(np.isfinite(xyz)):
+                    raise ValueError
             except ValueError:
                 raise SurveyError(f"marker '{label}': the reference is not numeric.", path,
                                   ref.line, _REEXPORT)
@@ -385,6 +405,8 @@ def read_markers(path) -> dict:
             for loc in m.findall("location"):
                 try:
                     xy = (float(loc.attrib["x"]), float(loc.attrib["y"]))
+                    if not (np.isfinite(xy[0]) and np.isfinite(xy[1])):
+                        raise ValueError
                 except (KeyError, ValueError):
                     raise SurveyError("a marker <location> needs numeric x and y.", path,
                                       loc.line, _REEXPORT)

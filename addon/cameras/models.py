@@ -250,6 +250,10 @@ _DISTORTION: dict[str, Callable | None] = {
     "FISHEYE": None,
 }
 
+#: The largest image side a camera file may state (px): beyond any camera or panorama
+#: stitcher, so a corrupt size is refused instead of allocating its pixels.
+MAX_IMAGE_SIDE = 100_000
+
 _N_FOCAL = {m: (1 if p[0] == "f" else 2) for m, p in MODEL_PARAMS.items()}
 _N_FOCAL["EQUIRECTANGULAR"] = 0
 
@@ -471,6 +475,12 @@ class CameraModel:
                     f"{who} ({self.model}) has image {attr} {val!r}.", path, line,
                     hint="Image width and height must be positive whole numbers of pixels; "
                          "check the camera file against the images.")
+            if val > MAX_IMAGE_SIDE:
+                raise SurveyError(
+                    f"{who} ({self.model}) has image {attr} {val}, more than any camera "
+                    f"makes ({MAX_IMAGE_SIDE} px).", path, line,
+                    hint="The file is corrupt or the size is in other units; check the "
+                         "camera file against the images.")
         if self.model == "EQUIRECTANGULAR":
             focal = {"w": self.params[0], "h": self.params[1]}
             what = "panorama size"

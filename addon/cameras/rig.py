@@ -51,6 +51,7 @@ CSV (:func:`read_times_csv`).
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 import struct
@@ -60,6 +61,7 @@ from datetime import datetime, timezone
 import numpy as np
 
 from ..errors import SurveyError
+from ..inputs import read_text
 from .models import CameraModel
 from .network import CameraNetwork, View, quat_to_matrix
 
@@ -183,18 +185,12 @@ def read_rig(path) -> Rig:
     rotation, and thermal intrinsics that do not fit their COLMAP model.
     """
     path = os.fspath(path)
+    text = read_text(path, "the rig file", "Give the rig JSON file (lever arm, boresight).")
     try:
-        with open(path, "r", encoding="utf-8") as f:
-            data = json.load(f)
-    except FileNotFoundError:
-        raise SurveyError("the rig file does not exist.", path,
-                          hint="Give the rig JSON file (lever arm, boresight).") from None
+        data = json.loads(text)
     except json.JSONDecodeError as e:
         raise SurveyError(f"the rig file is not valid JSON ({e.msg}, column {e.colno}).",
                           path, e.lineno, hint="Fix the JSON syntax. " + _RIG_HINT) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise SurveyError(f"cannot read the rig file ({getattr(e, 'strerror', None) or e}).",
-                          path, hint="Check that it exists and is a UTF-8 text file.") from None
     if not isinstance(data, dict):
         raise SurveyError("the rig file must hold one JSON object {...}.", path, hint=_RIG_HINT)
     unknown = sorted(set(data) - _RIG_KEYS)
@@ -561,28 +557,21 @@ def read_times_csv(path) -> dict[str, float | datetime]:
     (ISO 8601 or EXIF style). A header line, blank lines and ``#`` comments are skipped."""
     path = os.fspath(path)
     out: dict[str, float | datetime] = {}
-    try:
-        with open(path, "r", encoding="utf-8-sig", newline="") as f:
-            for line, row in enumerate(csv.reader(f), 1):
-                if not row or not "".join(row).strip() or row[0].lstrip().startswith("#"):
-                    continue
-                if len(row) < 2:
-                    raise SurveyError(f"expected 'name,time', got {','.join(row)!r}.", path,
-                                      line, hint="Give one image name and its time per line.")
-                try:
-                    out[row[0].strip()] = _parse_time(row[1])
-                except ValueError:
-                    if not out and line == 1:
-                        continue  # a header
-                    raise SurveyError(f"the time {row[1].strip()!r} is not seconds or a date "
-                                      "and time.", path, line,
-                                      hint="Use seconds or 'YYYY-MM-DD HH:MM:SS.fff'.") from None
-    except FileNotFoundError:
-        raise SurveyError("the times file does not exist.", path,
-                          hint="Give a CSV of name,time rows.") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise SurveyError(f"cannot read the times file ({e}).", path,
-                          hint="Give a UTF-8 CSV of name,time rows.") from None
+    text = read_text(path, "the times file", "Give a CSV of name,time rows.")
+    for line, row in enumerate(csv.reader(io.StringIO(text, newline="")), 1):
+        if not row or not "".join(row).strip() or row[0].lstrip().startswith("#"):
+            continue
+        if len(row) < 2:
+            raise SurveyError(f"expected 'name,time', got {','.join(row)!r}.", path,
+                              line, hint="Give one image name and its time per line.")
+        try:
+            out[row[0].strip()] = _parse_time(row[1])
+        except ValueError:
+            if not out and line == 1:
+                continue  # a header
+            raise SurveyError(f"the time {row[1].strip()!r} is not seconds or a date "
+                              "and time.", path, line,
+                              hint="Use seconds or 'YYYY-MM-DD HH:MM:SS.fff'.") from None
     if not out:
         raise SurveyError("the times file has no name,time rows.", path,
                           hint="Give one image name and its time per line.")

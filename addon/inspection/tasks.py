@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 
 import numpy as np
 
 from ..errors import SurveyError
+from ..inputs import read_text
 from ..outputs import check_new
 from ..radiometry import emissivity as em
 from ..radiometry.materials import PRESETS, emissivity_of
@@ -26,12 +28,8 @@ from . import roi
 def load_material_map(path: str) -> dict[str, float]:
     """Material name -> emissivity from JSON ({"Brick": 0.9, "Glass": "glass (normal)"}) or
     CSV (material,emissivity rows); values are numbers in (0, 1] or preset names."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-    except OSError as e:
-        raise SurveyError(f"cannot read the materials file ({e.strerror}).", path,
-                          hint="Give a JSON or CSV file: material name -> emissivity.") from None
+    text = read_text(path, "the materials file",
+                     "Give a JSON or CSV file: material name -> emissivity.")
     if path.lower().endswith(".json"):
         try:
             raw = json.loads(text)
@@ -107,27 +105,95 @@ def load_rois(path: str) -> dict:
     """{"regions": [...], "above": [...], "below": [...]} from a JSON file; each region has a
     "name" and one of "faces" (face indices), "material" (name), or "range" [lo, hi] with
     "seed" [x, y, z] (a surface point)."""
+    text = read_text(path, "the regions file",
+                     'Write {"regions": [{"name": "wall", "faces": [0, 1, 2]}]}.')
     try:
-        with open(path, encoding="utf-8") as f:
-            raw = json.load(f)
-    except OSError as e:
-        raise SurveyError(f"cannot read the regions file ({e.strerror}).", path) from None
+        raw = json.loads(text)
     except json.JSONDecodeError as e:
         raise SurveyError(f"not valid JSON ({e.msg}).", path, e.lineno,
                           'Write {"regions": [{"name": "wall", "faces": [0, 1, 2]}]}.') from None
     regions = raw.get("regions") if isinstance(raw, dict) else None
     if not regions:
-        raise SurveyError("no regions in the file.", path,
-                          hint='Write {"regions": [{"name": "wall", "faces": [0, 1, 2]}]}.')
+        raise SurveyError("no regions in the file.", path, hint=_ROI_HINT)
+    if not isinstance(regions, list):
+        raise SurveyError('"regions" must be a list of regions.', path, hint=_ROI_HINT)
     for k, r in enumerate(regions, 1):
-        if "name" not in r or not any(key in r for key in ("faces", "material", "range")):
-            raise SurveyError(f"region {k} needs a name and one of faces, material or "
-                              "range (+ seed).", path)
-        if "range" in r and "seed" not in r:
-            raise SurveyError(f"region {k} ('{r['name']}') has a range but no seed point.",
-                              path, hint='Add "seed": [x, y, z], a point on the surface.')
-    return {"regions": regions, "above": list(raw.get("above", [])),
-            "below": list(raw.get("below", []))}
+        _check_region(r, k, path)
+    limits = {}
+    for key in ("above", "below"):
+        vals = raw.get(key, [])
+        if not isinstance(vals, list) or not all(_is_number(v) for v in vals):
+            raise SurveyError(f'"{key}" must be a list of temperatures (°C).', path,
+                              hint=f'E.g. "{key}": [25, 30].')
+        limits[key] = [float(v) for v in vals]
+    return {"regions": regions, **limits}
+
+
+_ROI_HINT = 'Write {"regions": [{"name": "wall", "faces": [0, 1, 2]}]}.'
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_region(r, k: int, path: str) -> None:
+    """SurveyError unless region k is {"name": text, and exactly one of "faces" (face
+    indices >= 0), "material" (a name) or "range" [lo, hi] °C with "seed" [x, y, z]}."""
+    if not isinstance(r, dict):
+        raise SurveyError(f"region {k} is {json.dumps(r)[:40]}, not an object.", path,
+                          hint=_ROI_HINT)
+    name = r.get("name")
+    if not isinstance(name, str) or not name.strip():
+        raise SurveyError(f"region {k} needs a name (text).", path, hint=_ROI_HINT)
+    kinds = [key for key in ("faces", "material", "range") if key in r]
+    if len(kinds) != 1:
+        raise SurveyError(f"region {k} ('{name}') needs exactly one of faces, material or "
+                          f"range (+ seed), not {', '.join(kinds) or 'none'}.", path,
+                          hint=_ROI_HINT)
+    who = f"region {k} ('{name}')"
+    if "faces" in r:
+        f = r["faces"]
+        if not isinstance(f, list) or not f or not all(
+                isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in f):
+            raise SurveyError(f"{who}: faces must be a list of face indices (whole numbers "
+                              ">= 0).", path, hint=_ROI_HINT)
+    elif "material" in r:
+        if not isinstance(r["material"], str) or not r["material"]:
+            raise SurveyError(f"{who}: material must be a material's name.", path,
+                              hint='E.g. "material": "Brick".')
+    else:
+        rng, seed = r["range"], r.get("seed")
+        if not (isinstance(rng, list) and len(rng) == 2 and all(map(_is_number, rng))
+                and rng[0] < rng[1]):
+            raise SurveyError(f"{who}: range must be [low, high] in °C, low < high.", path,
+                              hint='E.g. "range": [18.5, 22], "seed": [1.2, 0.0, 2.5].')
+        if seed is None:
+            raise SurveyError(f"{who} has a range but no seed point.", path,
+                              hint='Add "seed": [x, y, z], a point on the surface.')
+        if not (isinstance(seed, list) and len(seed) == 3 and all(map(_is_number, seed))):
+            raise SurveyError(f"{who}: seed must be [x, y, z] in the survey's frame.", path,
+                              hint='E.g. "seed": [1.2, 0.0, 2.5].')
+
+
+def check_rois(spec: dict, n_faces: int, face_materials=None, path: str = "") -> None:
+    """SurveyError for a region of a load_rois() spec that this mesh cannot have: a face
+    index beyond its n_faces faces, a material no face has (asked before the job)."""
+    names = None
+    for k, r in enumerate(spec["regions"], 1):
+        who = f"region {k} ('{r['name']}')"
+        if "faces" in r and max(r["faces"]) >= n_faces:
+            raise SurveyError(f"{who} lists face {max(r['faces'])}, but the mesh has "
+                              f"{n_faces} faces (0 to {n_faces - 1}).", path,
+                              hint="Give the face indices of the mesh the survey is "
+                                   "projected onto.")
+        if "material" in r:
+            if names is None:
+                names = sorted({m for m in (face_materials or []) if m})
+            if r["material"] not in names:
+                raise SurveyError(
+                    f"{who} selects material '{r['material']}', which no face has.", path,
+                    hint=(f"The mesh's materials: {', '.join(names[:20])}." if names else
+                          "The mesh has no materials: select the region by faces or range."))
 
 
 def compute_rois(spec: dict, atlas, surface, T, face_materials=None, path: str = "") -> list:

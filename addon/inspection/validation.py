@@ -57,6 +57,7 @@ from ..delivery import pointcloud as _pointcloud
 from ..display.colorbar import format_label, nice_ticks, put_text, text_size, tick_step
 from ..errors import SurveyError
 from ..formats.png import encode_png, rgb_of_bgr
+from ..inputs import read_text
 from ..outputs import OVERWRITE_HINT, check_new, jsonable
 from ..raycast import RayCaster
 
@@ -117,12 +118,10 @@ def read_observations(path: str) -> dict[str, dict]:
     "_line": line number}. Headers are recognised like ``Point ID,T_obs (degC),T_2D (degC)``;
     a column whose header contains t_obs / tobs / observed / measured is "T_obs". Empty
     cells are NaN."""
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as f:
-            rows = [r for r in csv.reader(f) if r and any(c.strip() for c in r)]
-    except OSError as e:
-        raise SurveyError(f"cannot read the temperature observations ({e.strerror}).", path,
-                          hint="Give a CSV with id and T_obs columns.") from None
+    text = read_text(path, "the temperature observation file",
+                     "Give a CSV with id and T_obs columns.")
+    rows = [r for r in csv.reader(io.StringIO(text, newline=""))
+            if r and any(c.strip() for c in r)]
     hint = "Give a CSV with a header row: id, T_obs (degC)[, more columns]."
     if len(rows) < 2:
         raise SurveyError("the observation file has no header and data rows.", path, hint=hint)

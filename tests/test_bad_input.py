@@ -1,0 +1,188 @@
+"""Bad and hostile input by class, across the readers: every case is one SurveyError that
+names the file (and the line where there is one) and the fix, never another exception.
+
+Classes: text files in another encoding or not files at all; sizes no camera makes;
+structures of the wrong shape (ROI JSON); duplicate ids; XML entity tricks; region face
+ids and materials the mesh does not have."""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+
+import pytest
+
+from addon.cameras.colmap import read_colmap
+from addon.cameras.control import read_control
+from addon.cameras.metashape import read_metashape
+from addon.cameras.models import MAX_IMAGE_SIDE, CameraModel
+from addon.cameras.rig import read_rig, read_times_csv
+from addon.errors import SurveyError
+from addon.inputs import read_text
+from addon.inspection.tasks import check_rois, load_material_map, load_rois
+from addon.inspection.validation import read_observations
+from helpers.synthetic import ring_network, write_colmap
+
+
+def _refused(fn, path, line=None, words=""):
+    with pytest.raises(SurveyError) as e:
+        fn(str(path))
+    assert e.value.path == str(path), e.value
+    if line is not None:
+        assert e.value.line == line, e.value
+    assert words in str(e.value)
+    assert e.value.hint, "every refusal says what to do"
+    return e.value
+
+
+# ------------------------------------------------------------------ text files
+
+TEXT_READERS = [
+    (read_control, "id,x,y,z\nP1,1,2,3\nP\xe9,4,5,6\n"),
+    (read_observations, "Point ID,T_obs (degC)\nP1,10\nP\xe9,11\n"),
+    (read_times_csv, "name,time\nimg1,1.0\nimg\xe9,2.0\n"),
+    (load_material_map, "material,emissivity\nBrick,0.93\nCr\xe9pi,0.9\n"),
+    (load_rois, '{"regions": [\n{"name": "a", "faces": [0]},\n{"name": "caf\xe9", '
+                '"faces": [1]}]}'),
+    (read_rig, '{"lever_arm_m": [0, 0, 0],\n"note": "\xe9"}'),
+]
+
+
+@pytest.mark.parametrize("reader, text", TEXT_READERS, ids=lambda x: getattr(x, "__name__", ""))
+def test_a_text_file_in_latin_1_names_the_file_and_line(tmp_path, reader, text):
+    p = tmp_path / "in.txt"
+    p.write_bytes(text.encode("latin-1"))
+    e = _refused(reader, p, None, "is not UTF-8 text (byte 0xe9")
+    assert e.line == text[:text.index("\xe9")].count("\n") + 1
+
+
+@pytest.mark.parametrize("reader, text", TEXT_READERS, ids=lambda x: getattr(x, "__name__", ""))
+def test_a_folder_or_a_missing_file_is_refused_by_name(tmp_path, reader, text):
+    _refused(reader, tmp_path / "missing.csv", None, "does not exist")
+    (tmp_path / "folder.csv").mkdir()
+    _refused(reader, tmp_path / "folder.csv", None, "folder")
+
+
+def test_a_byte_order_mark_is_not_part_of_the_text(tmp_path):
+    p = tmp_path / "bom.csv"
+    p.write_bytes(b"\xef\xbb\xbfid,x,y,z\nP1,1,2,3\n")
+    assert read_text(p, "the file") == "id,x,y,z\nP1,1,2,3\n"
+    assert list(read_control(str(p))) == ["P1"]
+
+
+# ------------------------------------------------------------------ sizes
+
+@pytest.mark.parametrize("width", [1 << 40, MAX_IMAGE_SIDE + 1, 1 << 31])
+def test_a_camera_size_no_camera_makes_is_refused_before_any_allocation(tmp_path, width):
+    net = ring_network(CameraModel("PINHOLE", 640, 512, [500.0, 500.0, 320.0, 256.0]), n=4)
+    d = write_colmap(net, str(tmp_path / "m"), binary=True)
+    p = os.path.join(d, "cameras.bin")
+    b = bytearray(open(p, "rb").read())
+    struct.pack_into("<Q", b, 16, width)            # camera 1: id, model, width, height
+    open(p, "wb").write(b)
+    with pytest.raises(SurveyError) as e:
+        read_colmap(d)
+    assert e.value.path == p and f"image width {width}, more than any camera makes" in str(
+        e.value)
+
+
+# ------------------------------------------------------------------ Metashape XML
+
+XML = '''<?xml version="1.0" encoding="UTF-8"?>
+<document version="1.2.0"><chunk label="c" enabled="true"><sensors next_id="1">
+<sensor id="0" label="s0" type="frame"><resolution width="SW" height="512"/>
+<calibration type="frame" class="adjusted">CALRES<f>FOCAL</f><cx>0</cx><cy>0</cy></calibration>
+</sensor></sensors><cameras><camera id="0" sensor_id="0" label="img0"><transform>
+1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1</transform></camera></cameras></chunk></document>'''
+
+
+def _xml(sensor_w="640", cal_res="", focal="773.7", head=None):
+    text = XML.replace("SW", sensor_w).replace("CALRES", cal_res).replace("FOCAL", focal)
+    return text if head is None else text.replace(text.splitlines()[0], head)
+
+
+@pytest.mark.parametrize("text, line, words", [
+    (_xml(sensor_w="abc"), 3, "sensor 0's image resolution is not two whole numbers"),
+    (_xml(sensor_w="6.5e2"), 3, "not two whole numbers"),
+    (_xml(cal_res='<resolution width="640" height="x"/>'), 4, "calibration's image resolution"),
+    (_xml(sensor_w="1000000000000"), 4, "more than any camera makes"),
+    (_xml(focal="773.7&x;"), 4, "undefined entity"),
+    (_xml(focal="773.7&x;", head='<?xml version="1.0"?><!DOCTYPE d [<!ENTITY x "5">]>'), 1,
+     "DOCTYPE"),
+    (_xml(head='<?xml version="1.0"?><!DOCTYPE d [<!ENTITY a "aaaaaaaaaa">'
+               '<!ENTITY b "&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;">]>'), 1, "DOCTYPE"),
+])
+def test_metashape_numbers_are_what_they_say(tmp_path, text, line, words):
+    p = tmp_path / "cams.xml"
+    p.write_text(text)
+    _refused(read_metashape, p, line, words)
+
+
+def test_metashape_plain_values_still_read(tmp_path):
+    p = tmp_path / "cams.xml"
+    p.write_text(_xml())
+    cam = read_metashape(str(p)).views[0].camera
+    assert (cam.width, cam.height) == (640, 512) and cam.params[0] == 773.7
+
+
+# ------------------------------------------------------------------ duplicates
+
+def test_duplicate_control_point_ids_are_refused_with_both_lines(tmp_path):
+    p = tmp_path / "c.csv"
+    p.write_text("id,x,y,z\nP1,1,2,3\nP2,4,5,6\nP1,7,8,9\n")
+    _refused(read_control, p, 4, "'P1' appears twice (lines 2 and 4)")
+    p.write_text("P1,1,2,3\n P1 ,4,5,6\n")                   # no header, spaces around
+    _refused(read_control, p, 2, "appears twice")
+    p.write_text("id,x,y,z\n,1,2,3\n")
+    _refused(read_control, p, 2, "no point id")
+
+
+def test_duplicate_observation_ids_are_refused(tmp_path):
+    p = tmp_path / "o.csv"
+    p.write_text("Point ID,T_obs (degC)\nP1,10\nP1,11\n")
+    _refused(read_observations, p, 3, "appears twice")
+
+
+# ------------------------------------------------------------------ regions of interest
+
+@pytest.mark.parametrize("doc, words", [
+    ({"regions": [5]}, "region 1 is 5, not an object"),
+    ({"regions": {"name": "a"}}, "must be a list"),
+    ({"regions": [{"faces": [1]}]}, "needs a name"),
+    ({"regions": [{"name": "a"}]}, "exactly one of faces, material or range"),
+    ({"regions": [{"name": "a", "faces": [1], "material": "B"}]}, "not faces, material"),
+    ({"regions": [{"name": "a", "faces": []}]}, "list of face indices"),
+    ({"regions": [{"name": "a", "faces": [1, -2]}]}, "list of face indices"),
+    ({"regions": [{"name": "a", "faces": [1.5]}]}, "list of face indices"),
+    ({"regions": [{"name": "a", "faces": "0-9"}]}, "list of face indices"),
+    ({"regions": [{"name": "a", "material": 3}]}, "material's name"),
+    ({"regions": [{"name": "a", "range": [30, 10], "seed": [0, 0, 0]}]}, "low < high"),
+    ({"regions": [{"name": "a", "range": [10, "x"], "seed": [0, 0, 0]}]}, "low < high"),
+    ({"regions": [{"name": "a", "range": [10, 20]}]}, "no seed point"),
+    ({"regions": [{"name": "a", "range": [10, 20], "seed": [0, 0]}]}, "seed must be"),
+    ({"regions": [{"name": "a", "faces": [0]}], "above": 25}, '"above" must be a list'),
+    ({"regions": [{"name": "a", "faces": [0]}], "below": [10, None]}, '"below" must be'),
+])
+def test_regions_of_the_wrong_shape_are_refused(tmp_path, doc, words):
+    p = tmp_path / "rois.json"
+    p.write_text(json.dumps(doc))
+    _refused(load_rois, p, None, words)
+
+
+def test_regions_the_mesh_cannot_have_are_refused_before_the_job(tmp_path):
+    p = tmp_path / "rois.json"
+    p.write_text(json.dumps({"regions": [{"name": "ok", "faces": [0, 9]},
+                                         {"name": "far", "faces": [3, 10]}]}))
+    spec = load_rois(str(p))
+    with pytest.raises(SurveyError, match=r"region 2 \('far'\) lists face 10, but the mesh "
+                                          r"has 10 faces \(0 to 9\)"):
+        check_rois(spec, 10, None, str(p))
+    check_rois(spec, 11, None, str(p))
+    p.write_text(json.dumps({"regions": [{"name": "m", "material": "Glass"}]}))
+    spec = load_rois(str(p))
+    with pytest.raises(SurveyError, match="The mesh's materials: Brick, Render"):
+        check_rois(spec, 3, ["Brick", "Render", "Brick"], str(p))
+    with pytest.raises(SurveyError, match="The mesh has no materials"):
+        check_rois(spec, 3, None, str(p))
+    check_rois(spec, 3, ["Glass", None, "Brick"], str(p))
