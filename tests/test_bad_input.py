@@ -186,3 +186,47 @@ def test_regions_the_mesh_cannot_have_are_refused_before_the_job(tmp_path):
     with pytest.raises(SurveyError, match="The mesh has no materials"):
         check_rois(spec, 3, None, str(p))
     check_rois(spec, 3, ["Glass", None, "Brick"], str(p))
+
+
+# ------------------------------------------------------------------ counts and ids
+
+def _bundle(d, n_cam=3, f=500.0, header=None, n_pts=2):
+    d.mkdir(exist_ok=True)
+    lines = ["# Bundle file v0.3", header or f"{n_cam} {n_pts}"]
+    for i in range(n_cam):
+        lines += [f"{f} 0.01 -0.001", "1 0 0", "0 1 0", "0 0 1", f"{-i} 0 -5"]
+    lines += ["0.1 0.2 0.3", "255 0 10", "2 0 5 1.5 -2.5 1 7 3.25 4.0",
+              "-0.1 0 0.5", "1 2 3", "0"][:3 * n_pts]
+    (d / "bundle.out").write_text("\n".join(lines) + "\n")
+    (d / "list.txt").write_text("".join(f"img_{i}.png\n" for i in range(n_cam)))
+    return d / "bundle.out"
+
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(f=0.0), "none of the 3 cameras was reconstructed (all have f = 0)"),
+    (dict(header="4 2"), "line 2 promises 4 cameras, but the file holds 3"),
+    (dict(header="5 2"), "line 2 promises 5 cameras, but the file holds 3"),
+])
+def test_bundler_counts_that_do_not_fit_are_named_on_line_2(tmp_path, kw, words):
+    from addon.cameras.bundler import read_bundler
+
+    b = _bundle(tmp_path / "s", **kw)
+    with pytest.raises(SurveyError) as e:
+        read_bundler(str(b), image_size=(640, 512))
+    assert e.value.path == str(b) and e.value.line == 2 and words in str(e.value)
+
+
+def test_duplicate_colmap_image_ids_name_both_images(tmp_path):
+    net = ring_network(CameraModel("PINHOLE", 640, 512, [500.0, 500.0, 320.0, 256.0]), n=4)
+    d = write_colmap(net, str(tmp_path / "t"), binary=False)
+    p = os.path.join(d, "images.txt")
+    lines = open(p).read().split("\n")
+    data = [i for i, ln in enumerate(lines) if ln and not ln.startswith("#")]
+    k = next(i for i in data if lines[i].endswith(net.views[2].name))
+    lines[k] = "1 " + lines[k].split(" ", 1)[1]                   # the third image: id 1
+    open(p, "w").write("\n".join(lines))
+    with pytest.raises(SurveyError) as e:
+        read_colmap(d)
+    assert e.value.path == p and e.value.line == k + 1
+    assert "the image id 1 appears twice" in str(e.value)
+    assert net.views[0].name in str(e.value) and net.views[2].name in str(e.value)

@@ -256,10 +256,43 @@ def _parse_bundle(text: str, path: str) -> _Parsed:
         try:
             return _parse_fast(lines)
         except _Fallback:
-            return _parse_tokens(lines, path)
+            try:
+                return _parse_tokens(lines, path)
+            except SurveyError:
+                _check_counts(lines, path)      # a wrong count on line 2 says so
+                raise
     finally:
         if was_enabled:
             gc.enable()
+
+
+def _check_counts(lines: list[str], path: str) -> None:
+    """SurveyError naming line 2 when its camera count is wrong: the lines that follow are
+    exactly some other number of cameras (5 lines of 3 numbers each) and then the promised
+    points (position, colour, view list); nothing otherwise (a truncated file, say)."""
+    try:
+        nc, npt = (int(t) for t in lines[1].split()[:2])
+    except (ValueError, IndexError):
+        return
+    body = [ln.split() for ln in lines[2:] if ln.strip() and not ln.lstrip().startswith("#")]
+    have = (len(body) - 3 * npt) // 5
+    if nc < 0 or npt < 0 or have == nc or have < 0 or len(body) != 5 * have + 3 * npt:
+        return
+    if any(len(t) != 3 for t in body[:5 * have]):
+        return
+    for k in range(5 * have, len(body), 3):
+        views = body[k + 2]
+        try:
+            fits = len(body[k]) == 3 and len(body[k + 1]) == 3 and \
+                len(views) == 1 + 4 * int(views[0])
+        except ValueError:
+            fits = False
+        if not fits:
+            return
+    raise SurveyError(f"line 2 promises {nc} cameras, but the file holds {have} (5 lines "
+                      f"each, before the {npt} points).", path, 2,
+                      f"Correct the camera count on line 2 to {have}, or export the survey "
+                      "again.")
 
 
 # --------------------------------------------------------------------------- list.txt
@@ -384,6 +417,11 @@ def read_bundler(bundle_path, list_path=None, image_dir=None,
         views.append(View(name=names[i], camera=camera, R=_FLIP @ Rb, t=_FLIP @ tb,
                           image_id=i + 1, camera_id=i + 1))
 
+    if not views:
+        raise SurveyError(f"none of the {parsed.n_cam} cameras was reconstructed (all have "
+                          "f = 0)." if parsed.n_cam else "the file holds no cameras.",
+                          bundle_path, 2, "Export the survey again after the alignment has "
+                                          "registered the images.")
     messages = []
     skipped_counts = {}
     if skipped:

@@ -412,10 +412,18 @@ def read_colmap(path: str | os.PathLike, with_points: bool = True) -> CameraNetw
         for key in ("rigs", "frames"):
             if os.path.exists(f[key]):
                 _check_rigs_frames_txt(f[key], frames=key == "frames")
-    seen = {}
-    for rec in images:
+    seen, ids = {}, {}
+    for k, rec in enumerate(images, 1):
         where = (f["images"], rec.line)
         check_image_name(rec.name, *where)
+        if rec.image_id in ids:
+            first = ids[rec.image_id]
+            raise SurveyError(f"the image id {rec.image_id} appears twice ('{first.name}'"
+                              + (f" on line {first.line}" if first.line else "")
+                              + f" and '{rec.name}'" + ("" if rec.line else f", record {k}")
+                              + ").", *where, "Each image needs its own IMAGE_ID; the files "
+                                              "were edited or merged: export the model again.")
+        ids[rec.image_id] = rec
         if rec.name in seen:
             raise SurveyError(f"the image name '{rec.name}' appears twice (image ids "
                               f"{seen[rec.name]} and {rec.image_id}).", *where,
