@@ -230,3 +230,27 @@ def test_duplicate_colmap_image_ids_name_both_images(tmp_path):
     assert e.value.path == p and e.value.line == k + 1
     assert "the image id 1 appears twice" in str(e.value)
     assert net.views[0].name in str(e.value) and net.views[2].name in str(e.value)
+
+
+# ------------------------------------------------------------------ image headers
+
+def test_an_image_header_claiming_a_huge_size_is_never_decoded(tmp_path):
+    """100000 x 60000 claimed by a 2 x 2 file: the camera background and the radiometric
+    reader refuse from the header (decoding it would ask for 11 GiB)."""
+    from addon.cameras.preview import camera_preview
+    from addon.radiometry.rasters import read_radiometric
+    from helpers.tiff import tiff_claiming
+
+    p = tiff_claiming(tmp_path / "huge.tif", 100000, 60000)
+    cam = CameraModel("PINHOLE", 640, 512, [500.0, 500.0, 320.0, 256.0])
+    with pytest.raises(SurveyError, match="is 100000 x 60000 pixels, its camera expects 640"):
+        camera_preview(p, cam)
+    big = CameraModel("PINHOLE", 100000, 60000, [5e4, 5e4, 5e4, 3e4])
+    with pytest.raises(SurveyError, match="claims 100000 x 60000 pixels"):
+        camera_preview(p, big)
+    with pytest.raises(SurveyError, match="is 100000 x 60000 pixels but its camera is 640"):
+        read_radiometric(p, units="centikelvin", expected_size=(640, 512))
+    with pytest.raises(SurveyError, match="claims 60000 x 100000 pixels"):
+        read_radiometric(p, units="centikelvin")
+    ok = tiff_claiming(tmp_path / "ok.tif", 2, 2)
+    assert read_radiometric(ok, units="centikelvin", expected_size=(2, 2)).celsius.shape == (2, 2)

@@ -15,6 +15,7 @@ import os
 import numpy as np
 
 from ..errors import SurveyError
+from ..images.size import MAX_PIXELS, image_size
 from .models import CameraModel
 
 
@@ -86,9 +87,15 @@ def read_preview(path: str) -> np.ndarray:
 
 def camera_preview(path: str, camera: CameraModel) -> np.ndarray:
     """The photo at path as an 8-bit preview on the camera's Blender pinhole (rows top-down).
-    Raises SurveyError when the file's size is not the camera's."""
-    img = read_preview(path)
-    h, w = img.shape[:2]
+    Raises SurveyError when the file's size is not the camera's: asked of the file's header
+    first, so that a file claiming a huge size is never decoded."""
+    w, h = image_size(path)
+    if (w, h) == (camera.width, camera.height):
+        if w * h > MAX_PIXELS:
+            raise SurveyError(f"the image claims {w} x {h} pixels, too many for a camera "
+                              "background.", path, hint="Use the survey's own images.")
+        img = read_preview(path)
+        h, w = img.shape[:2]
     if (w, h) != (camera.width, camera.height):
         raise SurveyError(f"the image is {w} x {h} pixels, its camera expects "
                           f"{camera.width} x {camera.height}.", path,

@@ -19,6 +19,11 @@ _JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0
 _FIX = "Check that the image is complete and readable, or copy it again."
 
 
+#: The most pixels an image may claim (a 16384 x 16384 mosaic): a header that claims more
+#: is refused before its pixels are decoded.
+MAX_PIXELS = 1 << 28
+
+
 def image_size(path: str | os.PathLike) -> tuple[int, int]:
     """(width, height) in pixels of the image at ``path``.
 

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import SurveyError
+from ..images.size import MAX_PIXELS
 from . import kernels as radiometry_kernels
 
 ZERO_C = 273.15
@@ -542,9 +543,22 @@ def detect_units(raw: np.ndarray, tiff_tags: dict, path) -> Interpretation:
 # reading
 
 
-def _read_tiff(path: str) -> tuple[np.ndarray, dict, int]:
-    """(first page's pixels, its tags, number of pages); colour pictures are refused
-    before their pixels are decoded."""
+def _check_size(shape, expected_size, path) -> None:
+    """SurveyError when a (H, W) image is not its camera's (W, H) ``expected_size``."""
+    h, w = shape[:2]
+    if expected_size is not None:
+        ew, eh = int(expected_size[0]), int(expected_size[1])
+        if (w, h) != (ew, eh):
+            raise SurveyError(
+                f"the image is {w} x {h} pixels but its camera is {ew} x {eh}.", path,
+                hint="Images are never rescaled: give the radiometric TIFFs the survey was "
+                     "computed from (same size), or a survey of these images.")
+
+
+def _read_tiff(path: str, expected_size=None) -> tuple[np.ndarray, dict, int]:
+    """(first page's pixels, its tags, number of pages); colour pictures, a size that is
+    not the camera's ``expected_size`` (W, H) and more than MAX_PIXELS are refused from the
+    header, before the pixels are decoded."""
     import tifffile
 
     try:
@@ -559,6 +573,13 @@ def _read_tiff(path: str) -> tuple[np.ndarray, dict, int]:
                 n_pages = len(pages)
             except Exception:  # pragma: no cover - broken IFD chain after the first page
                 n_pages = 1
+            shape = [n for n in page.shape if n != 1] or [1, 1]
+            if len(shape) == 2:
+                _check_size(shape, expected_size, path)
+            if int(np.prod(page.shape, dtype=np.float64)) > MAX_PIXELS:
+                raise SurveyError(f"the image claims {' x '.join(map(str, page.shape))} "
+                                  "pixels, more than any thermal camera makes.", path,
+                                  hint="The file is damaged or not a radiometric image.")
             try:
                 raw = page.asarray()
             except (KeyError, ValueError, ImportError, ModuleNotFoundError) as e:
@@ -694,7 +715,7 @@ def read_radiometric(path, units: str | None = None, scale: float | None = None,
         raise SurveyError(f"the valid temperature range is empty ({lo} > {hi} °C).", path,
                           hint="Give the lower limit first.")
 
-    raw, tags, n_pages = _read_tiff(path)
+    raw, tags, n_pages = _read_tiff(path, expected_size)
     reason = _colour_reason(raw, tags)
     if reason:
         raise _refuse_colour(reason, path)
@@ -703,14 +724,7 @@ def read_radiometric(path, units: str | None = None, scale: float | None = None,
     if raw.ndim != 2:
         raise SurveyError(f"expected a single-band image, the first page has shape {raw.shape}.",
                           path, hint="Give one single-band radiometric TIFF per image.")
-    h, w = raw.shape
-    if expected_size is not None:
-        ew, eh = int(expected_size[0]), int(expected_size[1])
-        if (w, h) != (ew, eh):
-            raise SurveyError(
-                f"the image is {w} x {h} pixels but its camera is {ew} x {eh}.", path,
-                hint="Images are never rescaled: give the radiometric TIFFs the survey was "
-                     "computed from (same size), or a survey of these images.")
+    _check_size(raw.shape, expected_size, path)
 
     interp = user if user is not None else detect_units(raw, tags, path)
     if n_pages > 1:

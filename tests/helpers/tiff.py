@@ -38,3 +38,21 @@ def exif_tiff(dto: bytes, subsec: bytes | None, big_endian=False, tz: bytes | No
     head = (b"MM" if big_endian else b"II") + struct.pack(bo + "HI", 42, ifd0_off)
     return (head + struct.pack(bo + "H", ifd0_n) + b"".join(ifd0) + b"\x00" * 4
             + struct.pack(bo + "H", exif_n) + b"".join(entries) + b"\x00" * 4 + extra + b"\x80")
+
+
+def tiff_claiming(path, width: int, height: int) -> str:
+    """A 2 x 2 uint16 TIFF (tifffile's layout) whose header then claims width x height:
+    what a damaged or hostile file looks like to a reader that trusts the header."""
+    import numpy as np
+    import tifffile
+
+    tifffile.imwrite(path, np.full((2, 2), 30000, np.uint16), metadata=None)
+    with tifffile.TiffFile(path) as tif:
+        tags = tif.pages[0].tags
+        where = {code: tags[code].valueoffset for code in (256, 257)}
+        assert all(tags[c].dtype == 4 for c in where)             # LONG values in place
+    with open(path, "r+b") as f:
+        for code, value in ((256, width), (257, height)):
+            f.seek(where[code])
+            f.write(struct.pack("<I", value))
+    return str(path)
