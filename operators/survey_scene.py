@@ -19,6 +19,7 @@ from ..addon.cameras.models import CameraModel
 from ..addon.cameras.network import CameraNetwork, View
 from ..addon.cameras.preview import camera_preview
 from ..addon.errors import SurveyError
+from ..addon.formats.mesh_files import check_mesh_file
 from ..addon.images.files import find_image
 
 PROP = "thermal3d"
@@ -276,6 +277,7 @@ def import_mesh(path: str, gltf_axes: str = "SPEC") -> list[bpy.types.Object]:
     if ext not in MESH_EXTS:
         raise SurveyError(f"'{ext}' meshes are not supported.", path,
                           hint="Use PLY, OBJ, glTF or GLB.")
+    check_mesh_file(path)       # what Blender's importers would silently change
     before = set(bpy.data.objects)
     try:
         if ext == ".ply":

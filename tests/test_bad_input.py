@@ -11,6 +11,7 @@ import json
 import os
 import struct
 
+import numpy as np
 import pytest
 
 from addon.cameras.colmap import read_colmap
@@ -254,3 +255,85 @@ def test_an_image_header_claiming_a_huge_size_is_never_decoded(tmp_path):
         read_radiometric(p, units="centikelvin")
     ok = tiff_claiming(tmp_path / "ok.tif", 2, 2)
     assert read_radiometric(ok, units="centikelvin", expected_size=(2, 2)).celsius.shape == (2, 2)
+
+
+# ------------------------------------------------------------------ mesh files
+
+def _ply_ascii(verts, faces):
+    head = ["ply", "format ascii 1.0", f"element vertex {len(verts)}", "property float x",
+            "property float y", "property float z", f"element face {len(faces)}",
+            "property list uchar int vertex_indices", "end_header"]
+    return "\n".join(head + [" ".join(map(str, v)) for v in verts]
+                     + [" ".join(map(str, [len(f), *f])) for f in faces]) + "\n"
+
+
+def _ply_binary(path, V, F, order="<", count="u1", quads=False):
+    head = (f"ply\nformat binary_{'little' if order == '<' else 'big'}_endian 1.0\n"
+            f"element vertex {len(V)}\nproperty double x\nproperty double y\n"
+            f"property double z\nelement face {len(F)}\nproperty list "
+            f"{'uchar' if count == 'u1' else 'int'} int vertex_indices\nend_header\n")
+    body = np.asarray(V, order + "f8").tobytes()
+    for f in F:
+        body += np.array([len(f)], order + count).tobytes() + np.asarray(f, order + "i4").tobytes()
+    path.write_bytes(head.encode() + body)
+    return str(path)
+
+
+GOOD_V = [(0, 0, 0), (1, 0, 0), (0, 1, 0), (1, 1, 0)]
+GOOD_F = [(0, 1, 2), (1, 3, 2)]
+
+
+@pytest.mark.parametrize("verts, faces, line, words", [
+    ([(0, 0, 0), (1, 0, "nan"), (0, 1, 0), (1, 1, 0)], GOOD_F, 11, "vertex 1 has a non-finite"),
+    ([(0, 0, 0), (1, 0, 0), ("inf", 1, 0), (1, 1, 0)], GOOD_F, 12, "vertex 2 has a non-finite"),
+    (GOOD_V, [(0, 1, 2), (1, 4, 2)], 15, "face 1 names vertex 4, but the file has 4 vertices"),
+    (GOOD_V, [(0, -1, 2), (1, 3, 2)], 14, "face 0 names vertex -1"),
+])
+def test_ascii_ply_with_what_blender_would_silently_change(tmp_path, verts, faces, line,
+                                                            words):
+    from addon.formats.mesh_files import check_mesh_file
+
+    p = tmp_path / "m.ply"
+    p.write_text(_ply_ascii(verts, faces))
+    _refused(check_mesh_file, p, line, words)
+
+
+@pytest.mark.parametrize("order", ["<", ">"])
+@pytest.mark.parametrize("count", ["u1", "i4"])
+def test_binary_ply_checked_fast_and_one_face_at_a_time(tmp_path, order, count):
+    from addon.formats.mesh_files import check_mesh_file
+
+    V = np.array(GOOD_V, float)
+    check_mesh_file(_ply_binary(tmp_path / "ok.ply", V, GOOD_F, order, count))
+    check_mesh_file(_ply_binary(tmp_path / "mixed.ply", V, [(0, 1, 3, 2), (0, 1, 2)], order,
+                                count))
+    bad = V.copy()
+    bad[3, 2] = np.nan
+    _refused(check_mesh_file, _ply_binary(tmp_path / "nan.ply", bad, GOOD_F, order, count),
+             None, "vertex 3 has a non-finite coordinate")
+    _refused(check_mesh_file, _ply_binary(tmp_path / "far.ply", V, [(0, 1, 2), (1, 9, 2)],
+                                          order, count), None, "face 1 names vertex 9")
+    _refused(check_mesh_file, _ply_binary(tmp_path / "far2.ply", V, [(0, 1, 2, 3), (7, 1, 2)],
+                                          order, count), None, "face 1 names vertex 7")
+    short = tmp_path / "short.ply"
+    short.write_bytes(open(_ply_binary(tmp_path / "x.ply", V, GOOD_F, order, count),
+                           "rb").read()[:-30])
+    _refused(check_mesh_file, short, None, "truncated")
+
+
+@pytest.mark.parametrize("text, line, words", [
+    ("v 0 0 0\nv 1 0 0\nv 0 1 nan\nf 1 2 3\n", 3, "vertex 3 is not three finite numbers"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1\nf 1 2 3\n", 3, "not three finite numbers"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", 4, "names vertex 4, but only 3"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/1 2/2 0/3\n", 4, "names vertex 0"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -1 -2 -4\n", 4, "names vertex -4"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf a b c\n", 4, "no vertex number"),
+])
+def test_obj_with_what_blender_would_silently_change(tmp_path, text, line, words):
+    from addon.formats.mesh_files import check_mesh_file
+
+    p = tmp_path / "m.obj"
+    p.write_text(text)
+    _refused(check_mesh_file, p, line, words)
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1/1 2//1 -1\n")
+    check_mesh_file(str(p))

@@ -152,3 +152,20 @@ def test_an_orthophoto_material_the_mesh_lacks_is_refused_before_the_projection(
     assert r.returncode == 2 and "NOPE" in r.stderr and "Traceback" not in r.stderr
     assert "()" not in r.stderr and "material" in r.stderr
     assert "projection 10 %" not in r.stderr and not (out / "temperature.exr").exists()
+
+
+def test_a_mesh_with_a_nan_vertex_is_refused_not_flattened_to_the_origin(job, tmp_path):
+    """Blender's PLY reader would make the vertex (0, 0, 0) and the job would succeed."""
+    paths = dict(job[0])
+    data = open(paths["mesh"], "rb").read()
+    start = data.index(b"end_header\n") + len(b"end_header\n")
+    assert b"property double x" in data[:start]
+    bad = bytearray(data)
+    bad[start + 5 * 24:start + 5 * 24 + 8] = np.float64(np.nan).tobytes()   # vertex 5, x
+    paths["mesh"] = str(tmp_path / "nan.ply")
+    open(paths["mesh"], "wb").write(bytes(bad))
+    out = tmp_path / "out"
+    r = _refused(paths, out)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert f"{paths['mesh']}: vertex 5 has a non-finite coordinate" in r.stderr
+    assert not (out / "temperature.exr").exists() and not (out / "model.blend").exists()
