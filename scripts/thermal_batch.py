@@ -299,6 +299,7 @@ def run(args) -> int:
     project = bool(args.images) and not args.no_project
     outputs = [blend] + ([os.path.join(out, n) for n in ("temperature.exr", "model.glb",
                                                          "report.json")] if project else [])
+    made = False                                 # whether this run made the output folder
     try:
         _check_rig_args(args, SurveyError)
         for key in ("max_control_distance", "max_dt", "time_offset", "rig_scale"):
@@ -362,6 +363,7 @@ def run(args) -> int:
 
             coll["thermal3d_rig"] = json.dumps(rig_report)   # shown in Thermal > Survey
         log(f"scene built ({time.perf_counter() - t0:.1f} s)")
+        made = not os.path.exists(out)
         os.makedirs(out, exist_ok=True)
         extra_report = {k: v for k, v in (("markers", markers_report), ("rig", rig_report))
                         if v}
@@ -381,13 +383,24 @@ def run(args) -> int:
         log(f"wrote {blend} ({time.perf_counter() - t0:.1f} s)")
     except SurveyError as e:
         print(f"thermal_batch: error: {e}", file=sys.stderr)
+        _remove_if_empty(out, made)
         return EXIT_BAD_INPUT
     except OSError as e:  # e.g. an output folder that cannot be written
         where = f"{e.filename}: " if e.filename else ""
         print(f"thermal_batch: error: {where}{e.strerror or e}. Check the path and that you "
               "may write there.", file=sys.stderr)
+        _remove_if_empty(out, made)
         return EXIT_BAD_INPUT
     return 0
+
+
+def _remove_if_empty(out: str, made: bool) -> None:
+    """The output folder goes again when this run made it and nothing was written into it."""
+    try:
+        if made and os.path.isdir(out) and not os.listdir(out):
+            os.rmdir(out)
+    except OSError:
+        pass
 
 
 def _read_network(t3d, path, args, image_dir, with_points=True):

@@ -151,7 +151,10 @@ def test_an_orthophoto_material_the_mesh_lacks_is_refused_before_the_projection(
     r = _refused(job[0], out, "--ortho", "--ortho-material", "NOPE")
     assert r.returncode == 2 and "NOPE" in r.stderr and "Traceback" not in r.stderr
     assert "()" not in r.stderr and "material" in r.stderr
-    assert "projection 10 %" not in r.stderr and not (out / "temperature.exr").exists()
+    assert "projection 10 %" not in r.stderr and not out.exists()   # not even an empty folder
+    out.mkdir()
+    r = _refused(job[0], out, "--ortho", "--ortho-material", "NOPE")
+    assert r.returncode == 2 and out.is_dir()            # a folder the user had stays
 
 
 def test_a_mesh_with_a_nan_vertex_is_refused_not_flattened_to_the_origin(job, tmp_path):
