@@ -67,11 +67,13 @@ class THERMAL3D_OT_export_orthophoto(_ThermalObjectOperator, bpy.types.Operator,
     bl_label = "Export Orthophoto"
     filename_ext = ".tif"
     filter_glob: StringProperty(default="*.tif;*.tiff", options={"HIDDEN"})
-    pixel_mm: FloatProperty(name="Pixel Size (mm)", default=10.0, min=0.1, max=10000.0)
+    pixel_mm: FloatProperty(name="Pixel Size (mm)", default=10.0, min=0.1, max=10000.0,
+                            description="Orthophoto pixel size (mm)")
     max_depth: FloatProperty(name="Depth Window (m)", default=0.5, min=0.0,
                              description="Only surface within this distance of the plane "
                                          "(0 = everything in front of it)")
-    png: BoolProperty(name="Colour PNG", default=True)
+    png: BoolProperty(name="Colour PNG", default=True,
+                      description="Also write a colour PNG with scale bar and legend")
 
     def execute(self, context):
         from ..addon.delivery import orthophoto
@@ -120,7 +122,8 @@ class THERMAL3D_OT_export_points(_ThermalObjectOperator, bpy.types.Operator, Exp
                                       "vertices)")
     max_distance: FloatProperty(name="Max Distance (m)", default=0.25, min=0.0,
                                 description="Points farther from the mesh get no value")
-    drop_nan: BoolProperty(name="Drop Points Without Data", default=False)
+    drop_nan: BoolProperty(name="Drop Points Without Data", default=False,
+                           description="Leave out the points without a temperature")
 
     def execute(self, context):
         from ..addon.delivery import pointcloud
@@ -151,7 +154,8 @@ class THERMAL3D_OT_export_viewer(_ThermalObjectOperator, bpy.types.Operator, Exp
     bl_label = "Export Web Viewer"
     filename_ext = ".html"
     filter_glob: StringProperty(default="*.html", options={"HIDDEN"})
-    glb: BoolProperty(name="Also Write the GLB", default=True)
+    glb: BoolProperty(name="Also Write the GLB", default=True,
+                      description="Also write the GLB next to the viewer")
 
     def execute(self, context):
         from ..addon.delivery import viewer

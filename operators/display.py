@@ -41,9 +41,12 @@ class THERMAL3D_OT_set_range(bpy.types.Operator):
     mode: EnumProperty(name="From", default="PERCENTILE", items=[
         ("PERCENTILE", "Percentiles", "Low and high percentiles of the texture"),
         ("ROI", "Region of Interest", "Minimum and maximum of the active region"),
-        ("IMAGES", "Images", "Average of the per-image minima and maxima (report.json)")])
-    low: FloatProperty(name="Low %", default=2.0, min=0.0, max=100.0)
-    high: FloatProperty(name="High %", default=98.0, min=0.0, max=100.0)
+        ("IMAGES", "Images", "Average of the per-image minima and maxima (report.json)")],
+                       description="How the display range is chosen")
+    low: FloatProperty(name="Low %", default=2.0, min=0.0, max=100.0,
+                       description="Lower end of the range (°C)")
+    high: FloatProperty(name="High %", default=98.0, min=0.0, max=100.0,
+                        description="Upper end of the range (°C)")
 
     def execute(self, context):
         s = context.scene.thermal3d_display
@@ -91,8 +94,10 @@ class THERMAL3D_OT_export_legend(bpy.types.Operator, ExportHelper):
     bl_label = "Export Legend"
     filename_ext = ".png"
     filter_glob: StringProperty(default="*.png", options={"HIDDEN"})
-    width: IntProperty(name="Width", default=120, min=40, max=4000)
-    height: IntProperty(name="Height", default=600, min=80, max=8000)
+    width: IntProperty(name="Width", default=120, min=40, max=4000,
+                       description="Width of the legend image (px)")
+    height: IntProperty(name="Height", default=600, min=80, max=8000,
+                        description="Height of the legend image (px)")
 
     def execute(self, context):
         s = context.scene.thermal3d_display
@@ -115,7 +120,8 @@ class THERMAL3D_OT_mask_preview(bpy.types.Operator):
     bl_options = {"REGISTER"}
 
     filepath: StringProperty(name="Radiometric Image", subtype="FILE_PATH")
-    threshold: FloatProperty(name="Threshold", default=0.8, min=0.0, max=1.0)
+    threshold: FloatProperty(name="Threshold", default=0.8, min=0.0, max=1.0,
+                             description="Share of the image's normalised range the mask keeps")
     units: StringProperty(name="Units", default="",
                           description="Units if they cannot be detected (e.g. centikelvin)")
 

@@ -52,14 +52,20 @@ class THERMAL3D_OT_roi_add(bpy.types.Operator):
                                 ("GROW", "Temperature Range", "Texels within [Low, High] °C "
                                                               "connected over the surface to "
                                                               "the point nearest the 3D "
-                                                              "cursor")])
-    material: EnumProperty(name="Material", items=_material_items)
-    vertex_group: StringProperty(name="Vertex Group", default="")
-    low: FloatProperty(name="Low °C", default=15.0)
-    high: FloatProperty(name="High °C", default=20.0)
+                                                              "cursor")],
+                         description="What the region is made of")
+    material: EnumProperty(name="Material", items=_material_items,
+                           description="The mesh material whose faces form the region")
+    vertex_group: StringProperty(name="Vertex Group", default="",
+                                 description="The vertex group whose faces form the region")
+    low: FloatProperty(name="Low °C", default=15.0,
+                       description="Lowest temperature of a region grown from the 3D cursor (°C)")
+    high: FloatProperty(name="High °C", default=20.0,
+                        description="Highest temperature of a region grown from the 3D cursor (°C)")
     seed: FloatVectorProperty(name="Seed", subtype="XYZ", size=3,
                               description="Surface point the range grows from (3D cursor)")
-    name: StringProperty(name="Name", default="Region")
+    name: StringProperty(name="Name", default="Region",
+                         description="Name of the new region")
     above: FloatProperty(name="Share Above", default=float("nan"),
                          description="Also report the area share above this temperature (°C)")
     below: FloatProperty(name="Share Below", default=float("nan"),

@@ -135,8 +135,10 @@ class THERMAL3D_OT_measure_point(bpy.types.Operator):
     bl_label = "Add Measurement Point"
     bl_options = {"REGISTER", "UNDO"}
 
-    location: FloatVectorProperty(name="Location", subtype="XYZ", size=3)
-    name: StringProperty(name="Name", default="")
+    location: FloatVectorProperty(name="Location", subtype="XYZ", size=3,
+                                  description="Position of the measurement point (survey frame)")
+    name: StringProperty(name="Name", default="",
+                         description="Name of the measurement point")
 
     @classmethod
     def poll(cls, context):

@@ -72,8 +72,10 @@ class _ProjectSettings:
     offset: FloatProperty(name="Offset", default=0.0, description="°C = raw · scale + offset")
     use_valid_range: BoolProperty(name="Valid Range", default=False,
                                   description="Use only pixels within a temperature range")
-    valid_min: FloatProperty(name="Min °C", default=-30.0, min=-273.15, max=3000.0)
-    valid_max: FloatProperty(name="Max °C", default=200.0, min=-273.15, max=3000.0)
+    valid_min: FloatProperty(name="Min °C", default=-30.0, min=-273.15, max=3000.0,
+                             description="Pixels below this temperature are not used (°C)")
+    valid_max: FloatProperty(name="Max °C", default=200.0, min=-273.15, max=3000.0,
+                             description="Pixels above this temperature are not used (°C)")
     texture_size: IntProperty(name="Texture Size", default=0, min=0, max=16384,
                               description="Atlas size in texels (0: from the texel size)")
     texel_size: FloatProperty(name="Texel Size", default=0.0, min=0.0, unit="LENGTH",
@@ -83,7 +85,8 @@ class _ProjectSettings:
                         items=[("weighted", "Weighted", "Weighted mean (view angle, GSD, "
                                                         "border and depth-edge distance)"),
                                ("best", "Best View", "The single best view per texel"),
-                               ("median", "Median", "Median of the views")])
+                               ("median", "Median", "Median of the views")],
+                        description="How overlapping views are fused (see docs/fusion.md)")
     max_angle: FloatProperty(name="Max View Angle", default=75.0, min=1.0, max=89.0,
                              description="Largest angle between view and surface normal (°)")
     max_views: IntProperty(name="Max Views", default=16, min=0, max=10000,
@@ -93,7 +96,8 @@ class _ProjectSettings:
     use_image_mask: BoolProperty(name="Image Mask", default=False,
                                  description="Per image: keep pixels at or above the threshold "
                                              "of its normalised range, largest component only")
-    mask_threshold: FloatProperty(name="Mask Threshold", default=0.8, min=0.0, max=1.0)
+    mask_threshold: FloatProperty(name="Mask Threshold", default=0.8, min=0.0, max=1.0,
+                                  description="Share of each image's normalised range kept")
 
     @classmethod
     def poll(cls, context):
@@ -206,7 +210,7 @@ class THERMAL3D_OT_project(bpy.types.Operator, _ProjectSettings):
     (°C per texel, EXR) with provenance, and a palette material on a textured copy"""
 
     bl_idname = "thermal3d.project"
-    bl_label = "Project Thermal Images"
+    bl_label = "Project Thermal Images (Blocking)"
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):

@@ -43,41 +43,55 @@ class Thermal3DDisplaySettings(bpy.types.PropertyGroup):
     use_below: BoolProperty(name="Below Colour", default=False, update=_update,
                             description="Show temperatures below Min in their own colour")
     below_color: FloatVectorProperty(name="Below", subtype="COLOR", size=3, min=0, max=1,
-                                     default=(0.0, 0.0, 0.0), update=_update)
+                                     default=(0.0, 0.0, 0.0), update=_update,
+                                     description="Colour of temperatures below the range")
     use_above: BoolProperty(name="Above Colour", default=False, update=_update,
                             description="Show temperatures above Max in their own colour")
     above_color: FloatVectorProperty(name="Above", subtype="COLOR", size=3, min=0, max=1,
-                                     default=(1.0, 1.0, 1.0), update=_update)
+                                     default=(1.0, 1.0, 1.0), update=_update,
+                                     description="Colour of temperatures above the range")
     use_isotherm: BoolProperty(name="Isotherm", default=False, update=_update,
                                description="Highlight temperatures between two limits")
-    isotherm_min: FloatProperty(name="From °C", default=15.0, update=_update)
-    isotherm_max: FloatProperty(name="To °C", default=20.0, update=_update)
+    isotherm_min: FloatProperty(name="From °C", default=15.0, update=_update,
+                                description="Lower end of the isotherm band (°C)")
+    isotherm_max: FloatProperty(name="To °C", default=20.0, update=_update,
+                                description="Upper end of the isotherm band (°C)")
     isotherm_color: FloatVectorProperty(name="Highlight", subtype="COLOR", size=3, min=0,
-                                        max=1, default=(0.0, 1.0, 1.0), update=_update)
+                                        max=1, default=(0.0, 1.0, 1.0), update=_update,
+                                        description="Colour of the isotherm band")
     isotherm_rest: EnumProperty(name="Rest", default="GREY", update=_update,
                                 items=[("GREY", "Grey", "Everything else in grey"),
-                                       ("PALETTE", "Palette", "Everything else in the palette")])
+                                       ("PALETTE", "Palette", "Everything else in the palette")],
+                                description="How the temperatures outside the band are shown")
     show_colorbar: BoolProperty(name="Colour Bar", default=True,
                                 description="Show the colour bar in the 3D viewport")
     colorbar_position: EnumProperty(name="Position", default="right",
                                     items=[(p, p.title(), f"Colour bar at the {p}")
-                                           for p in ("right", "left", "top", "bottom")])
+                                           for p in ("right", "left", "top", "bottom")],
+                                    description="Where the colour bar sits in the viewport")
     lock: BoolProperty(name="Lock Range", default=False,
                        description="Keep this range when new textures are projected, so that "
                                    "surveys can be compared")
 
 
 class Thermal3DRegion(bpy.types.PropertyGroup):
-    name: StringProperty(name="Name")
+    name: StringProperty(name="Name",
+                         description="Name of the region")
     source: StringProperty(name="Source", description="How the region was chosen")
     faces_json: StringProperty(description="Face indices of the thermal object (JSON)")
     stats_json: StringProperty(description="Statistics (JSON, as exported)")
-    area_m2: FloatProperty(name="Area (m²)")
-    mean: FloatProperty(name="Mean (°C)")
-    median: FloatProperty(name="Median (°C)")
-    min: FloatProperty(name="Min (°C)")
-    max: FloatProperty(name="Max (°C)")
-    std: FloatProperty(name="Std (°C)")
+    area_m2: FloatProperty(name="Area (m²)",
+                           description="Surface area of the region (m²)")
+    mean: FloatProperty(name="Mean (°C)",
+                        description="Area-weighted mean temperature of the region (°C)")
+    median: FloatProperty(name="Median (°C)",
+                          description="Median temperature of the region (°C)")
+    min: FloatProperty(name="Min (°C)",
+                       description="Lowest temperature in the region (°C)")
+    max: FloatProperty(name="Max (°C)",
+                       description="Highest temperature in the region (°C)")
+    std: FloatProperty(name="Std (°C)",
+                       description="Standard deviation of the region's temperatures (°C)")
 
 
 def _preset_items(self, context):
@@ -94,7 +108,8 @@ class Thermal3DMaterialEmissivity(bpy.types.PropertyGroup):
     material: StringProperty(name="Material", description="Material of the source mesh")
     preset: EnumProperty(name="Preset", items=_preset_items, update=_apply_preset,
                          description="Emissivity from the table of building materials")
-    emissivity: FloatProperty(name="ε", default=0.95, min=0.01, max=1.0, precision=3)
+    emissivity: FloatProperty(name="ε", default=0.95, min=0.01, max=1.0, precision=3,
+                              description="Emissivity of this material's surfaces, (0, 1]")
 
 
 class Thermal3DRadiometrySettings(bpy.types.PropertyGroup):
@@ -109,22 +124,31 @@ class Thermal3DRadiometrySettings(bpy.types.PropertyGroup):
                                       description="The images were computed with another "
                                                   "reflected temperature")
     image_reflected_C: FloatProperty(name="Image Reflected T (°C)", default=20.0,
-                                     min=-273.15, max=3000.0)
+                                     min=-273.15, max=3000.0,
+                                     description="Reflected T the images were computed with (°C)")
     model: EnumProperty(name="Model", default="BAND",
                         items=[("BAND", "8-14 µm Band", "Planck radiance over the LWIR band"),
-                               ("BROADBAND", "Broadband", "Stefan-Boltzmann, σT⁴")])
+                               ("BROADBAND", "Broadband", "Stefan-Boltzmann, σT⁴")],
+                        description="Radiometric model of the correction")
     use_atmosphere: BoolProperty(name="Atmosphere", default=False,
                                  description="Correct the atmospheric transmission over each "
                                              "texel's camera distance (FLIR model)")
-    atmosphere_C: FloatProperty(name="Air T (°C)", default=10.0, min=-100.0, max=100.0)
-    humidity: FloatProperty(name="Humidity (%)", default=70.0, min=0.0, max=100.0)
+    atmosphere_C: FloatProperty(name="Air T (°C)", default=10.0, min=-100.0, max=100.0,
+                                description="Air temperature between camera and surface (°C)")
+    humidity: FloatProperty(name="Humidity (%)", default=70.0, min=0.0, max=100.0,
+                            description="Relative humidity of the air (%)")
     view_angle: BoolProperty(name="View-Angle Emissivity", default=False,
                              description="Emissivity at each texel's view angle")
-    view_angle_model: EnumProperty(name="Angle Model", default="FRESNEL", items=[
-        ("FRESNEL", "Fresnel", "Fresnel model from the normal emissivity"),
-        ("GLASS_TABLE", "Glass (IEC TS 62446-3)", "The IEC table of glass emissivity by angle")])
-    materials: CollectionProperty(type=Thermal3DMaterialEmissivity)
-    materials_index: IntProperty()
+    view_angle_model: EnumProperty(
+        name="Angle Model", default="FRESNEL", items=[
+            ("FRESNEL", "Fresnel", "Fresnel model from the normal emissivity"),
+            ("GLASS_TABLE", "Glass (IEC TS 62446-3)",
+             "The IEC table of glass emissivity by angle")],
+        description="Emissivity against view angle: Fresnel from the normal emissivity, or "
+                    "the IEC TS 62446-3 glass table")
+    materials: CollectionProperty(type=Thermal3DMaterialEmissivity,
+                                  description="Emissivity per mesh material")
+    materials_index: IntProperty(description="The active entry of the material list")
 
 
 classes = (Thermal3DDisplaySettings, Thermal3DRegion, Thermal3DMaterialEmissivity,

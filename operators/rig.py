@@ -50,7 +50,8 @@ class THERMAL3D_OT_derive_rig_cameras(bpy.types.Operator, ImportHelper):
                                    "affix dropped: _W _V _Z _RGB _VIS DC_ VIS_ / _T _R _IR "
                                    "_TIR _THERMAL IR_)"),
                ("TIME", "By Capture Time", "Nearest capture times within Max Δt (EXIF, or "
-                                           "a times CSV)")])
+                                           "a times CSV)")],
+                            description="How visible and thermal images are paired")
     times_path: StringProperty(name="Times CSV", subtype="FILE_PATH", default="",
                                description="name,time rows (seconds or date-times); empty: "
                                            "the EXIF of the visible survey's image folder "

@@ -194,3 +194,38 @@ def test_range_lock_file_across_sessions_and_material_list(blank, tmp_path):
     assert sorted(e.material for e in rs.materials) == ["Brick", "Glass"]
     rs.materials[0].preset = "red brick"
     assert rs.materials[0].emissivity == pytest.approx(0.90)
+
+
+def test_every_setting_has_a_tooltip_and_every_operator_its_own_label(blank):
+    """What a user hovers over says what it is (hidden file-browser filters aside), and F3
+    search never shows two entries with the same name."""
+    bpy = blank
+    missing, labels = [], {}
+
+    def visible(props, owner):
+        for p in props:
+            if p.identifier == "rna_type" or p.is_hidden or p.identifier.startswith("filter_"):
+                continue
+            if p.identifier in ("filepath", "directory", "files", "filename"):
+                continue                       # the file browser's own fields
+            if not p.description.strip():
+                missing.append(f"{owner}.{p.identifier}")
+
+    for name in dir(bpy.ops.thermal3d):
+        rna = getattr(bpy.ops.thermal3d, name).get_rna_type()
+        labels.setdefault(rna.name, []).append(name)
+        visible(rna.properties, f"thermal3d.{name}")
+    groups = {p.fixed_type.identifier: p.fixed_type for p in bpy.types.Scene.bl_rna.properties
+              if p.identifier.startswith("thermal3d") and p.type == "POINTER"}
+    seen = set()
+    while groups:
+        ident, rna = groups.popitem()
+        seen.add(ident)
+        visible(rna.properties, ident)
+        for p in rna.properties:
+            if p.type in ("POINTER", "COLLECTION") and p.fixed_type.identifier.startswith(
+                    "Thermal3D") and p.fixed_type.identifier not in seen:
+                groups[p.fixed_type.identifier] = p.fixed_type
+    assert len(seen) >= 3 and len(labels) >= 20
+    assert missing == []
+    assert {k: v for k, v in labels.items() if len(v) > 1} == {}
