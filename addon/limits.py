@@ -92,6 +92,11 @@ LIMITS = {
     # display
     "range_min": Limit("the display range's minimum", **TEMPERATURE),
     "range_max": Limit("the display range's maximum", **TEMPERATURE),
+    # regions of interest
+    "region_low": Limit("the region's low temperature", **TEMPERATURE),
+    "region_high": Limit("the region's high temperature", **TEMPERATURE),
+    "region_above": Limit("the 'share above' temperature", **TEMPERATURE),
+    "region_below": Limit("the 'share below' temperature", **TEMPERATURE),
     # deliverables
     "ortho_pixel_mm": Limit("the orthophoto pixel size", 0.0, lo_open=True, unit="mm",
                             hint="E.g. 10 for 1 cm pixels."),

@@ -7,12 +7,13 @@ import os
 
 import bpy
 import numpy as np
-from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
 from ..addon.display import colorbar, palettes
 from ..addon.errors import SurveyError
 from ..addon.images import masks
+from ..addon.outputs import check_new
 from ..addon.pipeline import images_range
 from . import thermal_scene
 from .display_scene import thermal_materials
@@ -98,13 +99,18 @@ class THERMAL3D_OT_export_legend(bpy.types.Operator, ExportHelper):
                        description="Width of the legend image (px)")
     height: IntProperty(name="Height", default=600, min=80, max=8000,
                         description="Height of the legend image (px)")
+    overwrite: BoolProperty(name="Overwrite", default=False,
+                            description="Replace an existing file of this name")
 
     def execute(self, context):
         s = context.scene.thermal3d_display
+        path = bpy.path.abspath(self.filepath)
         try:
-            colorbar.write_legend_png(bpy.path.abspath(self.filepath), s.range_min,
-                                      s.range_max, s.palette, width=self.width,
-                                      height=self.height, reverse=s.reverse)
+            check_new(path, self.overwrite, "the legend file", folder=False,
+                      hint="Tick Overwrite or choose another name; nothing was overwritten.")
+            colorbar.write_legend_png(path, s.range_min, s.range_max, s.palette,
+                                      width=self.width, height=self.height, reverse=s.reverse,
+                                      overwrite=self.overwrite)
         except SurveyError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
@@ -120,10 +126,17 @@ class THERMAL3D_OT_mask_preview(bpy.types.Operator):
     bl_options = {"REGISTER"}
 
     filepath: StringProperty(name="Radiometric Image", subtype="FILE_PATH")
+    filter_glob: StringProperty(default="*.tif;*.tiff", options={"HIDDEN"})
     threshold: FloatProperty(name="Threshold", default=0.8, min=0.0, max=1.0,
                              description="Share of the image's normalised range the mask keeps")
     units: StringProperty(name="Units", default="",
                           description="Units if they cannot be detected (e.g. centikelvin)")
+
+    def invoke(self, context, event):
+        if self.filepath or context.window is None or bpy.app.background:
+            return self.execute(context)
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
 
     def execute(self, context):
         from ..addon.radiometry.rasters import read_radiometric

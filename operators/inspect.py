@@ -11,6 +11,7 @@ import bpy
 from bpy.props import EnumProperty, FloatProperty, FloatVectorProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
+from ..addon import limits
 from ..addon.errors import SurveyError
 from ..addon.inspection import roi
 from ..addon.texturing.atlas import rasterize
@@ -107,6 +108,11 @@ class THERMAL3D_OT_roi_add(bpy.types.Operator):
                 faces = _vertex_group_faces(src, self.vertex_group)
             else:
                 faces = None
+                limits.check_range("region_low", "region_high", self.low, self.high,
+                                   {"region_low": "Low °C", "region_high": "High °C"})
+            for key, v in (("region_above", self.above), ("region_below", self.below)):
+                if not np.isnan(v):            # NaN: not asked for
+                    limits.check(key, v)
             if faces is not None:
                 mask = roi.region_from_faces(surface, faces)
             else:

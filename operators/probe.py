@@ -15,10 +15,11 @@ import os
 
 import bpy
 import numpy as np
-from bpy.props import FloatVectorProperty, StringProperty
+from bpy.props import BoolProperty, FloatVectorProperty, StringProperty
 
 from ..addon.errors import SurveyError
 from ..addon.inspection import roi
+from ..addon.outputs import check_new
 from ..addon.texturing.atlas import rasterize
 from . import thermal_scene
 
@@ -216,6 +217,9 @@ class THERMAL3D_OT_probe(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
 
+OVERWRITE = "Tick Overwrite or choose another name; nothing was overwritten."
+
+
 class THERMAL3D_OT_profile(bpy.types.Operator):
     """Temperature profile along the surface between the two selected measurement points:
     a CSV and a PNG plot"""
@@ -226,11 +230,21 @@ class THERMAL3D_OT_profile(bpy.types.Operator):
 
     filepath: StringProperty(name="CSV File", subtype="FILE_PATH",
                              description="profile.csv (the PNG goes beside it)")
+    filter_glob: StringProperty(default="*.csv", options={"HIDDEN"})
+    overwrite: BoolProperty(name="Overwrite", default=False,
+                            description="Replace an existing CSV and PNG of this name")
 
     @classmethod
     def poll(cls, context):
         pts = [o for o in context.selected_objects if "thermal3d_probe" in o]
         return len(pts) == 2
+
+    def invoke(self, context, event):
+        if self.filepath or context.window is None or bpy.app.background:
+            return self.execute(context)
+        self.filepath = "profile.csv"
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
 
     def execute(self, context):
         pts = sorted((o for o in context.selected_objects if "thermal3d_probe" in o),
@@ -240,6 +254,9 @@ class THERMAL3D_OT_profile(bpy.types.Operator):
         try:
             if not path:
                 raise SurveyError("no file chosen.", hint="Give the CSV file to write.")
+            png = os.path.splitext(path)[0] + ".png"
+            for p in (path, png):      # asked first: nothing is computed for nothing
+                check_new(p, self.overwrite, "the file", hint=OVERWRITE, folder=True)
             _thermal(obj)
             atlas = thermal_scene.atlas_from_object(obj)
             surface = rasterize(atlas)
@@ -248,12 +265,9 @@ class THERMAL3D_OT_profile(bpy.types.Operator):
             prof = roi.line_profile(atlas.vertices, atlas.faces, look,
                                     np.array(pts[0].location), np.array(pts[1].location),
                                     faces=[pts[0]["thermal3d_face"], pts[1]["thermal3d_face"]])
-            png = os.path.splitext(path)[0] + ".png"
-            if os.path.exists(png):
-                raise SurveyError("the file already exists.", png,
-                                  hint="Choose another name; nothing was overwritten.")
-            roi.write_profile_csv(path, prof)
-            roi.profile_png(png, prof, title=f"{pts[0].name} - {pts[1].name}")
+            roi.write_profile_csv(path, prof, overwrite=self.overwrite)
+            roi.profile_png(png, prof, title=f"{pts[0].name} - {pts[1].name}",
+                            overwrite=self.overwrite)
         except SurveyError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

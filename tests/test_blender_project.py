@@ -400,6 +400,11 @@ def test_measurement_points_and_line_profile(blank, small_survey, tmp_path):
     last = float(rows[-1].split(",")[0])
     assert abs(last - np.linalg.norm(np.subtract(b, a))) < 0.05  # a straight facade path
     assert (tmp_path / "profile.png").exists()
+    before = csv_path.read_bytes()
+    with pytest.raises(RuntimeError, match="already exists. Tick Overwrite"):
+        bpy.ops.thermal3d.profile(filepath=str(csv_path))
+    assert csv_path.read_bytes() == before
+    assert bpy.ops.thermal3d.profile(filepath=str(csv_path), overwrite=True) == {"FINISHED"}
 
 
 def test_range_modes_legend_and_mask_preview(blank, small_survey, tmp_path):
@@ -432,6 +437,21 @@ def test_range_modes_legend_and_mask_preview(blank, small_survey, tmp_path):
     import cv2
 
     assert cv2.imread(str(legend)).shape[:2] == (400, 90)
+    before = legend.read_bytes()
+    with pytest.raises(RuntimeError, match="already exists. Tick Overwrite"):
+        bpy.ops.thermal3d.export_legend(filepath=str(legend), width=60, height=300)
+    assert legend.read_bytes() == before
+    assert bpy.ops.thermal3d.export_legend(filepath=str(legend), width=60, height=300,
+                                           overwrite=True) == {"FINISHED"}
+    assert cv2.imread(str(legend)).shape[:2] == (300, 60)
+    thermal = next(o for o in bpy.data.objects if o.name.endswith(" thermal"))
+    bpy.context.view_layer.objects.active = thermal
+    for low, high, words in ((float("nan"), 20.0, r"Low °C must be \(-273.15, 3000\]"),
+                             (25.0, 10.0, r"Low °C \(25\) must be below High °C \(10\)")):
+        with pytest.raises(RuntimeError, match=words):
+            bpy.ops.thermal3d.roi_add(source="GROW", low=low, high=high,
+                                      seed=tuple(thermal.data.vertices[0].co))
+    assert len(bpy.context.scene.thermal3d_regions) == 0
     tif = sorted(os.listdir(small_survey["colmap_celsius"]))[0]
     assert bpy.ops.thermal3d.mask_preview(
         filepath=os.path.join(small_survey["colmap_celsius"], tif)) == {"FINISHED"}
