@@ -119,7 +119,8 @@ class Display:
 class Deliverables:
     """Outputs beside the texture: the web viewer (viewer.html around model.glb), a façade's
     orthophoto (the plane given as point and normal, or fitted to the faces of a material or
-    to all faces; pixel in mm; surface within ``ortho_depth`` m of the plane) and the
+    to the largest façade the cameras see, orthophoto.dominant_facade; pixel in mm; surface
+    within ``ortho_depth`` m of the plane) and the
     attributed point cloud (at the mesh's vertices, or at a cloud's points within
     ``points_max_distance`` m)."""
 
@@ -364,8 +365,9 @@ def deliver(job: JobResult, V, F, network, out: str, options: JobOptions, glb: s
             p = d.ortho_plane
             plane = orthophoto.Plane.from_normal(np.array(p[:3]), np.array(p[3:]))
         else:
-            plane = orthophoto.plane_from_faces(
-                V, F, faces, toward=np.array([v.center for v in network.views]))
+            eyes = np.array([v.center for v in network.views])
+            fit = faces if faces is not None else orthophoto.dominant_facade(V, F, eyes)
+            plane = orthophoto.plane_from_faces(V, F, fit, toward=eyes)
         o = orthophoto.orthophoto(V, F, result.atlas, channels, plane, d.ortho_pixel_mm / 1000.0,
                                   max_depth=d.ortho_depth or None, faces=faces)
         tif, png = os.path.join(out, "ortho.tif"), os.path.join(out, "ortho.png")

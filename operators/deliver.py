@@ -59,9 +59,9 @@ class _ThermalObjectOperator:
 
 
 class THERMAL3D_OT_export_orthophoto(_ThermalObjectOperator, bpy.types.Operator, ExportHelper):
-    """Write a thermal orthophoto of a façade: a plane fitted to the selected faces (all faces
-    when none is selected), float32 °C TIFF (NaN = no data) and a colour PNG with scale bar
-    and legend beside it"""
+    """Write a thermal orthophoto of a façade: a plane fitted to the selected faces (the
+    largest façade the cameras see when none is selected), float32 °C TIFF (NaN = no data)
+    and a colour PNG with scale bar and legend beside it"""
 
     bl_idname = "thermal3d.export_orthophoto"
     bl_label = "Export Orthophoto"
@@ -90,8 +90,10 @@ class THERMAL3D_OT_export_orthophoto(_ThermalObjectOperator, bpy.types.Operator,
             sel = np.zeros(len(obj.data.polygons), bool)
             obj.data.polygons.foreach_get("select", sel)
             faces = sel if sel.any() else None
-            plane = orthophoto.plane_from_faces(atlas.vertices, atlas.faces, faces,
-                                                toward=_camera_centres(context))
+            eyes = _camera_centres(context)
+            fit = faces if faces is not None else \
+                orthophoto.dominant_facade(atlas.vertices, atlas.faces, eyes)
+            plane = orthophoto.plane_from_faces(atlas.vertices, atlas.faces, fit, toward=eyes)
             o = orthophoto.orthophoto(atlas.vertices, atlas.faces, atlas, channels_of(obj),
                                       plane, self.pixel_mm / 1000.0,
                                       max_depth=self.max_depth or None, faces=faces)

@@ -107,6 +107,13 @@ def build_thermal_object(atlas, name: str, collection) -> bpy.types.Object:
     uv.data.foreach_set("uv", np.stack([corner[:, 0], 1.0 - corner[:, 1]], 1)
                         .astype(np.float32).ravel())
     me.update(calc_edges=True)
+    # nothing selected: "Selected Faces" (regions, orthophoto) means what the user picks.
+    # (The selection lives in these attributes; foreach_set("select") on edges crashes
+    # Blender 5.0.)
+    for flags in (".select_vert", ".select_edge", ".select_poly"):
+        attr = me.attributes.get(flags)
+        if attr is not None:
+            me.attributes.remove(attr)
     me.validate(clean_customdata=False)
     # what atlas_from_object needs to rebuild the engine's Atlas exactly
     a = me.attributes.new("thermal3d_chart", "INT", "FACE")

@@ -268,7 +268,8 @@ def _deliverable_args(ap: argparse.ArgumentParser) -> None:
     o.add_argument("--ortho-plane", type=float, nargs=6, metavar=("X", "Y", "Z", "NX", "NY",
                                                                    "NZ"),
                    help="the plane: a point and the normal toward the viewer (default: fitted "
-                        "to the faces of --ortho-material, or to the whole mesh)")
+                        "to the faces of --ortho-material, or to the largest façade the "
+                        "cameras see)")
     o.add_argument("--ortho-material", metavar="NAME",
                    help="fit the plane to the faces with this mesh material")
     o.add_argument("--ortho-depth", type=float, default=0.5, metavar="M",

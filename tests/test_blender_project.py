@@ -78,6 +78,9 @@ def test_operator_projects_active_mesh(blank, small_survey, tmp_path):
     assert list(mesh.data.materials) == [user_mat]
     thermal = bpy.data.objects[mesh.name + " thermal"]
     assert "Thermal" in thermal.data.uv_layers
+    sel = np.ones(len(thermal.data.polygons), bool)     # no face starts selected
+    thermal.data.polygons.foreach_get("select", sel)
+    assert len(sel) > 100 and not sel.any()
     mat = thermal.data.materials[0]
     nodes = mat.node_tree.nodes
     tex = nodes["Temperature"]

@@ -373,3 +373,28 @@ def test_png_scale_bar_legend_and_nodata(wall_ortho, tmp_path):
     img2, _ = O.ortho_png_image(oo, "iron", 10.0, 30.0, nodata="grey")
     assert np.all(img2[iy0:iy0 + 10, ix0:ix0 + 20, :3] == NO_DATA_RGB)
     assert np.all(img2[iy0:iy0 + 10, ix0:ix0 + 20, 3] == 255)
+
+
+def test_the_default_facade_is_the_wall_the_cameras_face():
+    """No plane, material or selection given: the orthophoto's plane is fitted to one wall
+    (the one most cameras are in front of, by area), never to the whole building."""
+    from helpers.synthetic_thermal import BUILDING_BOX, irregular_box
+
+    V, F, side = irregular_box(BUILDING_BOX, (12, 8, 6), np.random.default_rng(3))
+    (x0, x1), (y0, y1), (z0, z1) = BUILDING_BOX
+    cx, cz = 0.5 * (x0 + x1), 0.5 * (z0 + z1)
+    front = np.array([[cx + dx, y0 - 12.0, cz + dz] for dx in (-4, 0, 4) for dz in (-1, 2)])
+    for eyes, wall in ((front, 0), (front * [1, -1, 1] + [0, y0 + y1, 0], 1)):
+        got = O.dominant_facade(V, F, eyes)
+        assert set(side[got]) == {wall}
+        assert got.sum() >= 0.95 * (side == wall).sum()
+        plane = O.plane_from_faces(V, F, got, toward=eyes)
+        assert abs(abs(plane.normal[1]) - 1) < 1e-9 and plane.rms < 1e-9
+    # with the cameras all round, still one planar wall (the heaviest), not the building
+    ring = np.array([[cx + 30 * np.cos(a), 0.5 * (y0 + y1) + 30 * np.sin(a), cz]
+                     for a in np.linspace(0, 2 * np.pi, 12, endpoint=False)])
+    got = O.dominant_facade(V, F, ring)
+    assert len(set(side[got])) == 1
+    assert O.plane_from_faces(V, F, got, toward=ring).rms < 1e-9
+    all_faces = O.plane_from_faces(V, F, None, toward=ring)
+    assert all_faces.rms > 0.5                  # what the old default fitted: meaningless

@@ -45,8 +45,8 @@ from ..raycast import RayCaster
 from .pointcloud import corner_uv, sample_texture, texture_channels, uv_at
 
 __all__ = [
-    "Plane", "fit_plane", "plane_from_faces", "Ortho", "orthophoto", "write_ortho_tiff",
-    "scale_bar_length", "ortho_png_image", "write_ortho_png", "HORIZONTAL_DEG",
+    "Plane", "fit_plane", "plane_from_faces", "dominant_facade", "Ortho", "orthophoto",
+    "write_ortho_tiff", "scale_bar_length", "ortho_png_image", "write_ortho_png", "HORIZONTAL_DEG",
 ]
 
 UP = np.array([0.0, 0.0, 1.0])
@@ -193,6 +193,50 @@ def plane_from_faces(V, F, faces=None, toward=None, up=UP) -> Plane:
     S = np.einsum("f,fki,fkj->ij", area, tri, tri) + 9 * np.einsum("f,fi,fj->ij", area, c, c)
     cov = S / (12 * A) - np.outer(m, m)
     return _from_moments(m, cov, toward, cr.sum(axis=0), up, shift)
+
+
+def dominant_facade(V, F, toward, angle_deg: float = 20.0, depth: float = 0.5) -> np.ndarray:
+    """(F,) bool: the faces of the largest planar surface the cameras see, the façade an
+    orthophoto is made of when nobody chose one. Faces are weighted by area times the
+    number of cameras ``toward`` ((N, 3) centres; None: area alone) in front of them, binned
+    by normal direction; the faces within ``angle_deg`` of the heaviest bin's mean normal
+    are then cut to those within ``depth`` m of the heaviest offset along it: a wall, not
+    the whole building."""
+    V = np.asarray(V, np.float64)
+    F = np.asarray(F, np.int64)
+    tri = V[F]
+    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = 0.5 * np.linalg.norm(cr, axis=1)
+    ok = area > 0
+    n = np.zeros_like(cr)
+    n[ok] = cr[ok] / (2 * area[ok, None])
+    cen = tri.mean(axis=1)
+    weight = area.copy()                            # area x cameras in front of the face
+    if toward is not None and len(toward):
+        eyes = np.asarray(toward, np.float64).reshape(-1, 3)
+        for i in range(0, len(F), 65536):
+            sl = slice(i, i + 65536)
+            front = (n[sl] @ eyes.T - np.einsum("ij,ij->i", n[sl], cen[sl])[:, None]) > 0
+            weight[sl] *= front.sum(axis=1)
+    seen = ok & (weight > 0)
+    if not seen.any():
+        return ok
+    # direction bins: the dominant axis and the two others quantised (a cube map, 8 x 8)
+    ax = np.abs(n).argmax(axis=1)
+    sign = np.take_along_axis(n, ax[:, None], 1)[:, 0] > 0
+    uv = np.stack([n[np.arange(len(n)), (ax + 1) % 3], n[np.arange(len(n)), (ax + 2) % 3]], 1)
+    q = np.clip(((uv + 1) * 4).astype(np.int64), 0, 7)
+    key = ((ax * 2 + sign) * 8 + q[:, 0]) * 8 + q[:, 1]
+    best = np.bincount(key[seen], weights=weight[seen], minlength=6 * 64).argmax()
+    m = (area[seen & (key == best), None] * n[seen & (key == best)]).sum(axis=0)
+    m /= np.linalg.norm(m)
+    close = seen & (n @ m >= np.cos(np.radians(angle_deg)))
+    d = cen @ m
+    step = depth / 2
+    lo = d[close].min()
+    hist = np.bincount(((d[close] - lo) / step).astype(np.int64), weights=weight[close])
+    peak = lo + (hist.argmax() + 0.5) * step
+    return close & (np.abs(d - peak) <= depth)
 
 
 # ============================================================================== orthophoto
