@@ -268,3 +268,29 @@ def test_survey_date_is_the_earliest_capture_time_in_report_and_exr(survey, tmp_
     plain = run(net, V, F, src, TexturingOptions(texture_size=128))
     assert plain.report["survey_date"] is None
     assert np.array_equal(res.fusion.T, plain.fusion.T, equal_nan=True)
+
+
+def test_per_image_ranges_honour_the_valid_range_and_the_image_mask(survey):
+    """report.json's per-image valid_range_C (what the "images" display range averages) is
+    taken over the pixels the projection used: valid range and image mask applied."""
+    import tifffile
+
+    from addon.images.masks import MaskSpec, apply_mask
+    from addon.pipeline import images_range
+    from addon.radiometry.rasters import read_radiometric
+
+    V, F = _mesh(survey)
+    net = read_colmap(survey["sparse"])
+    spec = MaskSpec(mode="threshold", threshold=0.6)
+    res = run(net, V, F, survey["colmap_celsius"],
+              TexturingOptions(texture_size=128, valid_range=(12.0, 40.0), image_mask=spec))
+    lows = []
+    for entry in res.report["images"].values():
+        img = read_radiometric(entry["file"], valid_range=(12.0, 40.0)).celsius
+        masked, _ = apply_mask(img, spec)
+        want = [float(np.nanmin(masked)), float(np.nanmax(masked))]
+        assert entry["valid_range_C"] == want
+        raw = tifffile.imread(entry["file"])
+        assert want[0] >= 12.0 and want[0] > float(np.nanmin(raw))   # the mask cut some
+        lows.append(want[0])
+    assert images_range(res.report["images"])[0] == pytest.approx(np.mean(lows))

@@ -260,3 +260,48 @@ def test_region_exports(box, tmp_path):
         assert str(path) in str(e.value)
         fn(path, [s1], *args, overwrite=True)
     assert len(list(csv.DictReader(open(p, encoding="utf-8")))) == 1
+
+
+def _quad(x0, x1, y, z0, z1):
+    V = np.array([[x0, y, z0], [x1, y, z0], [x1, y, z1], [x0, y, z1]], float)
+    return V, np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def _meshes(*parts):
+    Vs, Fs, off = [], [], 0
+    for V, F in parts:
+        Vs.append(V)
+        Fs.append(F + off)
+        off += len(V)
+    return np.concatenate(Vs), np.concatenate(Fs)
+
+
+@pytest.mark.parametrize("back", [False, True])
+def test_line_profile_between_two_walls_keeps_the_gap_a_gap(tmp_path, back):
+    """Two walls 8 m apart (a gate, a gap between buildings), optionally a third surface 5 m
+    behind the opening: the profile counts no length across the gap and draws no line over
+    it (the curve is broken at the surface's edges)."""
+    parts = [_quad(0, 2, 0, 0, 3), _quad(10, 12, 0, 0, 3)]
+    if back:
+        parts.append(_quad(0, 12, 5, 0, 3))
+    V, F = _meshes(*parts)
+    p0, p1 = np.array([1.0, 0.0, 1.5]), np.array([11.0, 0.0, 1.5])
+    prof = roi.line_profile(V, F, lambda P, f: P[:, 0] + 20.0, p0, p1, n=201, faces=[0, 2])
+    on_walls = np.isfinite(prof["s"]) & (np.abs(prof["xyz"][:, 1]) < 1e-6)
+    assert on_walls.sum() == 42                         # x = 1..2 and 10..11, 0.05 m apart
+    assert prof["gap"].sum() == (2 if back else 1)
+    want = 2.0 + (7.9 if back else 0.0)     # the walls (and the far surface, 2.05 to 9.95)
+    assert prof["length_m"] == pytest.approx(want, abs=0.06)
+    png = roi.profile_png(tmp_path / "p.png", prof)
+    import cv2
+
+    img = cv2.imread(str(png))
+    curve = (img[:, :, 2] > 150) & (img[:, :, 0] < 120) & (img[:, :, 1] < 120)
+    cols = np.flatnonzero(curve.any(axis=0))
+    runs = 1 + int((np.diff(cols) > 3).sum())
+    # without a far surface the opening is blank on the distance axis; with one, the curve
+    # is broken at both edges (the jumps are in depth, so the runs touch on that axis)
+    assert runs == (1 if back else 2)
+    if not back:
+        s = prof["s"][np.isfinite(prof["s"])]
+        assert np.diff(s).max() == pytest.approx(8.0, abs=0.06)     # the gap, to scale

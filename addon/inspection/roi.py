@@ -426,6 +426,11 @@ def _closest_faces(V, F, P):
     return np.asarray(out, np.int64)
 
 
+#: A step between consecutive profile hits beyond this many sample spacings (chord / (n-1))
+#: is a gap in the surface, not surface (a slope of 78° to the chord is 5 spacings).
+GAP_FACTOR = 5.0
+
+
 def line_profile(V, F, T_lookup, p0, p1, n: int = 200, faces=None, caster=None) -> dict:
     """Temperatures along the surface between two surface points ``p0``, ``p1``.
 
@@ -439,7 +444,10 @@ def line_profile(V, F, T_lookup, p0, p1, n: int = 200, faces=None, caster=None) 
     otherwise the nearest faces.
 
     Returns a dict of arrays: ``s`` (n,) m (NaN where the ray missed), ``xyz`` (n,3),
-    ``face`` (n,) (-1 on a miss), ``T`` (n,) °C, and floats ``length_m``, ``chord_m``.
+    ``face`` (n,) (-1 on a miss), ``T`` (n,) °C, ``gap`` (n,) bool (the hit follows a jump of
+    more than GAP_FACTOR sample spacings: the surface broke off before it; ``s`` crosses the
+    gap by the chord's distance), and floats ``length_m`` (along the surface, gaps not
+    counted), ``chord_m``.
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
@@ -477,16 +485,25 @@ def line_profile(V, F, T_lookup, p0, p1, n: int = 200, faces=None, caster=None) 
     xyz[hit] = Q[hit] + (sign[hit] * tt[hit])[:, None] * d[None]
     face = np.where(hit, face, -1)
     s = np.full(n, np.nan)
+    gap = np.zeros(n, bool)
+    chord = float(np.linalg.norm(p1 - p0))
+    length = float("nan")
     if hit.any():
         P = xyz[hit]
         step = np.r_[0.0, np.linalg.norm(np.diff(P, axis=0), axis=1)]
-        s[hit] = np.cumsum(step)
+        # a step far beyond the sample spacing leaves the surface (a wall's edge, a far
+        # surface behind an opening): the path is broken there; s goes on by the chord's
+        # distance (so that a plot shows the gap as a gap) and the surface length by nothing
+        jump = step > GAP_FACTOR * chord / (n - 1)
+        across = np.r_[0.0, np.linalg.norm(np.diff(Q[hit], axis=0), axis=1)]
+        gap[np.flatnonzero(hit)[jump]] = True
+        s[hit] = np.cumsum(np.where(jump, across, step))
+        length = float(step[~jump].sum())
     T = np.full(n, np.nan)
     if hit.any():
         T[hit] = np.asarray(T_lookup(xyz[hit], face[hit]), dtype=np.float64).reshape(-1)
-    return {"s": s, "xyz": xyz, "face": face, "T": T,
-            "length_m": float(np.nanmax(s)) if hit.any() else float("nan"),
-            "chord_m": float(np.linalg.norm(p1 - p0)), "direction": d}
+    return {"s": s, "xyz": xyz, "face": face, "T": T, "gap": gap, "length_m": length,
+            "chord_m": chord, "direction": d}
 
 
 def texture_lookup(atlas, surface, T):
@@ -596,6 +613,16 @@ def _text_width(text, scale=0.5, thick=1):
     return _text(probe, text, (0, 5), scale, (0, 0, 0), thick)
 
 
+def _draw_run(img, run) -> None:
+    """One unbroken stretch of a profile curve (pixel points): a line, or a dot for one."""
+    import cv2
+
+    if len(run) == 1:
+        cv2.circle(img, tuple(int(c) for c in run[0]), 2, (40, 40, 200), -1)
+    else:
+        cv2.polylines(img, [np.asarray(run, np.int32)], False, (40, 40, 200), 2, cv2.LINE_AA)
+
+
 def profile_png(path, profile, title: str = "", units: str = "°C", overwrite: bool = False,
                 size=(900, 500)) -> str:
     """A PNG plot (OpenCV drawing) of T against distance along the surface: axes, ticks with
@@ -641,15 +668,15 @@ def profile_png(path, profile, title: str = "", units: str = "°C", overwrite: b
     pts = np.stack([px(np.where(ok, s, 0)), py(np.where(ok, T, 0))], axis=1)
     pts = np.rint(pts).astype(np.int32)
     run = []
+    gap = np.asarray(profile.get("gap", np.zeros(len(s), bool)), bool)
     for k in range(len(s)):
+        if gap[k] and run:                  # the surface broke off: end the curve there
+            _draw_run(img, run)
+            run = []
         if ok[k]:
             run.append(pts[k])
         if (not ok[k] or k == len(s) - 1) and run:
-            if len(run) == 1:
-                cv2.circle(img, tuple(int(c) for c in run[0]), 2, (40, 40, 200), -1)
-            else:
-                cv2.polylines(img, [np.asarray(run, np.int32)], False, (40, 40, 200), 2,
-                              cv2.LINE_AA)
+            _draw_run(img, run)
             run = []
     xl = "distance along the surface (m)"
     _text(img, xl, ((x0p + x1p) // 2 - _text_width(xl, 0.5) // 2, Hd - 15), 0.5)

@@ -377,6 +377,12 @@ def _check_input(job: _Job, exr_path, overwrite) -> None:
                             + ", ".join(os.path.basename(p) for p in match.unused[:10]))
 
 
+def _finite_range(celsius) -> list:
+    """[min, max] °C of an image's usable (finite) pixels, [None, None] when none is."""
+    f = np.isfinite(celsius)
+    return [float(celsius[f].min()), float(celsius[f].max())] if f.any() else [None, None]
+
+
 def _read_images(job: _Job, t0: float):
     """Reads the matched rasters as °C (units, valid range, masks): job.views, job.images,
     job.per_image (the report's entry of each image); yields ("read", k, n)."""
@@ -400,7 +406,8 @@ def _read_images(job: _Job, t0: float):
             "masked_pixels": dict(img.n_masked),
             "image_mask": None if opt.image_mask is None
             else {**opt.image_mask.as_dict(), "removed_pixels": int(n_cut)},
-            "valid_range_C": list(img.range_c() or (None, None)),
+            "valid_range_C": _finite_range(celsius) if n_cut else
+            list(img.range_c() or (None, None)),
         }
         yield "read", len(job.views), len(job.network.views)
     job.survey_date = survey_date(job.per_image[v.key]["file"] for v in job.views)
