@@ -286,12 +286,14 @@ def export_thermal_glb(obj, path: str, *, temperatures=None, palette: str | None
     dup.data.materials.clear()
     dup.data.materials.append(tmp_mat)
     scene = bpy.context.scene
+    layer = bpy.context.view_layer
+    # the user's selection, taken before the copy joins the scene (a copy of a selected
+    # object comes in selected, and is gone when the selection is given back)
+    active, selected = layer.objects.active, [o.name for o in layer.objects if o.select_get()]
     scene.collection.objects.link(dup)
     names = (obj.name, obj.data.name)
     tmp = path + ".tmp.glb"
     prefs = bpy.context.preferences
-    layer = bpy.context.view_layer
-    active, selected = layer.objects.active, [o for o in layer.objects if o.select_get()]
     entry = None
     try:
         # the GLB's node and mesh carry the object's own names
@@ -322,8 +324,10 @@ def export_thermal_glb(obj, path: str, *, temperatures=None, palette: str | None
         obj.name, obj.data.name = names
         bpy.data.materials.remove(tmp_mat)
         bpy.data.images.remove(colour)
-        for o in selected:
-            o.select_set(True)
+        for name in selected:
+            o = layer.objects.get(name)
+            if o is not None:
+                o.select_set(True)
         layer.objects.active = active
 
 

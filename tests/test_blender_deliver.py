@@ -82,6 +82,9 @@ def test_web_viewer_and_glb(thermal, tmp_path):
     bpy, obj = thermal
     path = tmp_path / "site" / "viewer.html"
     path.parent.mkdir()
+    for o in bpy.context.view_layer.objects:            # as a user would have it:
+        o.select_set(o == obj)                           # the thermal object selected
+    bpy.context.view_layer.objects.active = obj
     assert bpy.ops.thermal3d.export_viewer(filepath=str(path)) == {"FINISHED"}
     html = path.read_text(encoding="utf-8")
     assert "<html" in html.lower() and len(html) > 500_000     # three.js and the GLB inline
@@ -93,5 +96,7 @@ def test_web_viewer_and_glb(thermal, tmp_path):
     f = np.isfinite(want)
     assert np.array_equal(np.isfinite(T), f)
     assert np.max(np.abs(T[f] - want[f])) <= 0.0006
+    assert [o.name for o in bpy.context.view_layer.objects if o.select_get()] == [obj.name]
+    assert bpy.context.view_layer.objects.active == obj   # the selection given back
     with pytest.raises(RuntimeError, match="already exists"):
         bpy.ops.thermal3d.export_viewer(filepath=str(path))
