@@ -72,7 +72,7 @@ def load_extension():
 
 
 #: The extension's modules the batch uses, by the name it uses for them.
-ENGINE = ("addon.errors", "addon.limits", "addon.pipeline", "addon.background",
+ENGINE = ("addon.errors", "addon.limits", "addon.outputs", "addon.pipeline", "addon.background",
           "addon.cameras.bundler", "addon.cameras.colmap", "addon.cameras.control",
           "addon.cameras.metashape", "addon.cameras.rig", "addon.cameras.tandem",
           "addon.delivery.pointcloud", "addon.images.masks", "addon.inspection.tasks",
@@ -300,7 +300,6 @@ def run(args) -> int:
     project = bool(args.images) and not args.no_project
     outputs = [blend] + ([os.path.join(out, n) for n in ("temperature.exr", "model.glb",
                                                          "report.json")] if project else [])
-    made = False                                 # whether this run made the output folder
     try:
         _check_rig_args(args, SurveyError)
         for key in ("max_control_distance", "max_dt", "time_offset", "rig_scale"):
@@ -364,44 +363,38 @@ def run(args) -> int:
 
             coll["thermal3d_rig"] = json.dumps(rig_report)   # shown in Thermal > Survey
         log(f"scene built ({time.perf_counter() - t0:.1f} s)")
-        made = not os.path.exists(out)
-        os.makedirs(out, exist_ok=True)
         extra_report = {k: v for k, v in (("markers", markers_report), ("rig", rig_report))
                         if v}
-        if project:
-            _project(t3d, args, options, network, objs, coll, out, extra_report,
-                     points if validating else None)
-        elif extra_report:
-            t3d.tasks.write_json(
-                os.path.join(out, "report.json"), extra_report, overwrite=args.overwrite)
+        # every output into a staging folder, moved in as one set once all are written
+        stage = t3d.outputs.StagedOutputs(out)
+        try:
+            if project:
+                _project(t3d, args, options, network, objs, coll, stage, extra_report,
+                         points if validating else None)
+            elif extra_report:
+                t3d.tasks.write_json(os.path.join(stage.path, "report.json"), extra_report)
+            for mat in bpy.data.materials:       # the .blend names the files' final places
+                if "thermal3d_exr" in mat:
+                    mat["thermal3d_exr"] = stage.final(mat["thermal3d_exr"])
+            bpy.ops.wm.save_as_mainfile(filepath=os.path.join(stage.path, "model.blend"),
+                                        compress=True, copy=True)
+            stage.commit()
+        finally:
+            stage.discard()                      # (nothing left there after a commit)
+        log(f"wrote {blend} ({time.perf_counter() - t0:.1f} s)")
         if pending_rig is not None:
             path, rig = pending_rig
             t3d.rig.write_rig(path, rig.offset, rig.thermal_camera)
             log(f"wrote the estimated rig offset to {path}")
-        tmp = os.path.join(out, ".model.blend.tmp.blend")
-        bpy.ops.wm.save_as_mainfile(filepath=tmp, compress=True, copy=True)
-        os.replace(tmp, blend)
-        log(f"wrote {blend} ({time.perf_counter() - t0:.1f} s)")
     except SurveyError as e:
         print(f"thermal_batch: error: {e}", file=sys.stderr)
-        _remove_if_empty(out, made)
         return EXIT_BAD_INPUT
     except OSError as e:  # e.g. an output folder that cannot be written
         where = f"{e.filename}: " if e.filename else ""
         print(f"thermal_batch: error: {where}{e.strerror or e}. Check the path and that you "
               "may write there.", file=sys.stderr)
-        _remove_if_empty(out, made)
         return EXIT_BAD_INPUT
     return 0
-
-
-def _remove_if_empty(out: str, made: bool) -> None:
-    """The output folder goes again when this run made it and nothing was written into it."""
-    try:
-        if made and os.path.isdir(out) and not os.listdir(out):
-            os.rmdir(out)
-    except OSError:
-        pass
 
 
 def _read_network(t3d, path, args, image_dir, with_points=True):
@@ -563,13 +556,19 @@ def _job_options(t3d, args):
                                    rois_source=args.roi or "", deliverables=deliver)
 
 
-def _project(t3d, args, options, network, objs, coll, out, extra_report=None,
+def _project(t3d, args, options, network, objs, coll, stage, extra_report=None,
              points=None) -> None:
     """Project the radiometric images (addon.pipeline): temperature.exr, model.glb,
-    report.json and the rest, and the textured object in the scene (saved with model.blend
-    afterwards). ``extra_report`` (markers, rig) goes into report.json; with control
-    ``points`` carrying T_obs, the validation report (validation.*) too."""
+    report.json and the rest into ``stage`` (addon.outputs.StagedOutputs: the paths they
+    are reported under are their final ones), and the textured object in the scene (saved
+    with model.blend afterwards). ``extra_report`` (markers, rig) goes into report.json;
+    with control ``points`` carrying T_obs, the validation report (validation.*) too."""
     SurveyError = t3d.errors.SurveyError
+    out = stage.path
+
+    def slog(msg):                           # messages name the files' final places
+        log(msg.replace(stage.path, stage.out))
+
     V, F, uv = t3d.thermal_scene.mesh_arrays(objs, with_uv=True)
     if args.keep_uvs and uv is None:
         raise SurveyError("the mesh has no UV map to keep.", args.mesh,
@@ -577,7 +576,7 @@ def _project(t3d, args, options, network, objs, coll, out, extra_report=None,
     options.texturing.existing_uv = uv if args.keep_uvs else None
     if args.points:
         t3d.pointcloud.read_ply(args.points)
-    t3d.pipeline.refuse_existing(out, options, args.overwrite)
+    t3d.pipeline.refuse_existing(stage.out, options, args.overwrite)
     mats = t3d.thermal_scene.triangle_materials(objs) if (
         options.correction or options.rois or args.ortho_material) else None
     step = {"last": -1}
@@ -592,33 +591,34 @@ def _project(t3d, args, options, network, objs, coll, out, extra_report=None,
     exr = os.path.join(out, "temperature.exr")
     job = t3d.background.drain(t3d.pipeline.job_steps(
         network, V, F, os.path.abspath(args.images), options, mats, exr_path=exr,
-        overwrite=args.overwrite, log=log), progress)
+        log=slog), progress)
     obj = t3d.thermal_scene.add_thermal_object(job, objs, coll, bpy_scene(), exr, args.palette,
                                                args.reverse_palette)
     glb = os.path.join(out, "model.glb")
     t3d.gltf_export.export_thermal_glb(obj, glb)
-    log(f"wrote {glb}")
+    slog(f"wrote {glb}")
     delivered = t3d.pipeline.deliver(job, V, F, network, out, options, glb, obj.name, mats,
-                                     overwrite=args.overwrite, log=log)
-    files = t3d.pipeline.write_files(job, out, options, overwrite=args.overwrite, log=log)
+                                     log=slog)
+    files = t3d.pipeline.write_files(job, out, options, log=slog)
     extra = dict(extra_report or {})
     if points is not None:
         extra["validation"] = _validation(t3d, args, network, points, job.texturing, V, F,
                                           out, job.shown if job.correction else None,
-                                          job.correction)
+                                          job.correction, log=slog)
     extra["outputs"] = {"exr": exr, "glb": glb, "blend": os.path.join(out, "model.blend"),
                         "colourbar": files["colourbar"]}
     for key, entry in delivered.items():
         extra["outputs"][key] = entry.pop("path")
         extra[key] = entry
-    report = t3d.pipeline.report(job, options, extra)
-    t3d.pipeline.write_report(os.path.join(out, "report.json"), report, overwrite=args.overwrite)
+    report = stage.final(t3d.pipeline.report(job, options, extra))
+    t3d.pipeline.write_report(os.path.join(out, "report.json"), report)
     cov = report["coverage"]
     log(f"coverage {cov['fraction'] * 100:.1f} % of {cov['texels']} texels, "
         f"{cov['temperature_min_C']:.2f} .. {cov['temperature_max_C']:.2f} degC")
 
 
-def _validation(t3d, args, network, points, result, V, F, out, corrected, correction):
+def _validation(t3d, args, network, points, result, V, F, out, corrected, correction,
+                log=log):
     """validation.json/.csv/.png/.html in ``out`` and report.json's "validation": T_2D from
     the degC images the projection used, T_3D from the texture T (apparent temperature);
     with an emissivity correction, the corrected texture is validated too."""

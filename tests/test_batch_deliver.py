@@ -172,3 +172,39 @@ def test_a_mesh_with_a_nan_vertex_is_refused_not_flattened_to_the_origin(job, tm
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert f"{paths['mesh']}: vertex 5 has a non-finite coordinate" in r.stderr
     assert not (out / "temperature.exr").exists() and not (out / "model.blend").exists()
+
+
+def _files(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+@pytest.mark.parametrize("user_file", [False, True])
+def test_a_job_replaces_the_last_run_as_one_set(job, tmp_path, user_file):
+    """A run that fails late (the orthophoto, after the EXR and the GLB) leaves the last
+    complete set as it was, with --overwrite too, and no staging folder behind; a run that
+    completes replaces the whole set: the old run's viewer.html does not stay beside the new
+    files. A file of the user's in the folder stays."""
+    import shutil
+
+    paths, done = job[0], job[1]
+    out = tmp_path / "job"
+    shutil.copytree(done, out)
+    if user_file:
+        (out / "notes.txt").write_text("mine")
+    before = _files(out)
+    assert {"viewer.html", "temperature.exr", "model.glb", "ortho.tif"} <= set(before)
+    r = _refused(paths, out, "--overwrite", "--ortho", "--ortho-plane", "0", "-100", "2", "0",
+                 "-1", "0", "--ortho-depth", "0.3")
+    assert r.returncode == 2 and "orthophoto has no extent" in r.stderr, r.stderr[-1500:]
+    assert "wrote" in r.stderr                          # it got as far as writing
+    assert _files(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["job"]     # no staging left
+    r = _refused(paths, out, "--overwrite")
+    assert r.returncode == 0, r.stderr[-1500:]
+    after = _files(out)
+    assert "viewer.html" not in after and "ortho.tif" not in after     # the old set is gone
+    assert json.loads(before["report.json"])["fusion"]["parameters"]["max_views"] == 3
+    assert json.loads(after["report.json"])["fusion"]["parameters"]["max_views"] == 16
+    assert json.loads(after["report.json"])["outputs"]["exr"] == str(out / "temperature.exr")
+    assert ("notes.txt" in after) == user_file
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["job"]

@@ -267,9 +267,12 @@ def write_rig(path, offset: RigOffset, thermal_camera: CameraModel | None = None
                                   "width": int(thermal_camera.width),
                                   "height": int(thermal_camera.height),
                                   "params": [float(v) for v in thermal_camera.params]}
-    with open(os.fspath(path), "w", encoding="utf-8") as f:
+    path = os.fspath(path)
+    tmp = path + ".tmp"                 # never a truncated rig file under its name
+    with open(tmp, "w", encoding="utf-8") as f:
         json.dump(data, f, indent=2)
         f.write("\n")
+    os.replace(tmp, path)
 
 
 # ------------------------------------------------------------------------------- pairing
