@@ -3,8 +3,13 @@ report values are made JSON-safe. No bpy."""
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import math
 import os
+import shutil
+import sys
+import tempfile
 
 import numpy as np
 
@@ -69,8 +74,6 @@ class StagedOutputs:
     files the new set lacks are removed."""
 
     def __init__(self, out: str):
-        import tempfile
-
         self.out = os.path.abspath(out)
         parent = os.path.dirname(self.out)
         os.makedirs(parent, exist_ok=True)
@@ -91,8 +94,6 @@ class StagedOutputs:
         return value
 
     def commit(self) -> None:
-        import shutil
-
         if not os.path.exists(self.out):
             os.rename(self.path, self.out)
             return
@@ -115,17 +116,11 @@ class StagedOutputs:
 
     def discard(self) -> None:
         """The staging folder and what it holds are removed; ``out`` is untouched."""
-        import shutil
-
         shutil.rmtree(self.path, ignore_errors=True)
 
 
 def _exchange(a: str, b: str) -> bool:
     """Swaps two folders in one atomic step; False where the system cannot."""
-    import ctypes
-    import ctypes.util
-    import sys
-
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
         if sys.platform.startswith("linux") and hasattr(libc, "renameat2"):
