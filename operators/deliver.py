@@ -190,8 +190,63 @@ class THERMAL3D_OT_export_viewer(_ThermalObjectOperator, bpy.types.Operator, Exp
         return {"FINISHED"}
 
 
-classes = (THERMAL3D_OT_export_orthophoto, THERMAL3D_OT_export_points,
-           THERMAL3D_OT_export_viewer)
+class THERMAL3D_OT_export_glb(_ThermalObjectOperator, bpy.types.Operator, ExportHelper):
+    """Write the active thermal object as the batch's model.glb: the palette texture over the
+    display range, the lossless temperature data texture, the legend and the metadata"""
 
-# Blender's own helper: registers in order, unregisters in reverse
-register, unregister = bpy.utils.register_classes_factory(classes)
+    bl_idname = "thermal3d.export_glb"
+    bl_label = "Export Thermal glTF"
+    filename_ext = ".glb"
+    filter_glob: StringProperty(default="*.glb", options={"HIDDEN"})
+    overwrite: BoolProperty(name="Overwrite", default=False,
+                            description="Replace an existing file of this name")
+
+    def execute(self, context):
+        from ..addon.outputs import check_new
+        from .gltf_export import export_thermal_glb
+
+        obj = active_thermal_object(context)
+        path = bpy.path.abspath(self.filepath)
+        try:
+            check_new(path, self.overwrite, "the GLB file", folder=True,
+                      hint="Tick Overwrite or choose another name; nothing was overwritten.")
+            export_thermal_glb(obj, path)
+        except SurveyError as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Thermal glTF written: {path}")
+        return {"FINISHED"}
+
+
+class TOPBAR_MT_thermal3d_export(bpy.types.Menu):
+    """File > Export > Thermal 3D: the deliverables of the active thermal object."""
+
+    bl_idname = "TOPBAR_MT_thermal3d_export"
+    bl_label = "Thermal 3D"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.operator(THERMAL3D_OT_export_glb.bl_idname, text="Thermal glTF (.glb)")
+        layout.operator(THERMAL3D_OT_export_orthophoto.bl_idname, text="Orthophoto (.tif)")
+        layout.operator(THERMAL3D_OT_export_points.bl_idname, text="Point Cloud (.ply)")
+        layout.operator(THERMAL3D_OT_export_viewer.bl_idname, text="Web Viewer (.html)")
+
+
+def menu_export(self, context):
+    self.layout.menu(TOPBAR_MT_thermal3d_export.bl_idname)
+
+
+classes = (THERMAL3D_OT_export_orthophoto, THERMAL3D_OT_export_points,
+           THERMAL3D_OT_export_viewer, THERMAL3D_OT_export_glb, TOPBAR_MT_thermal3d_export)
+
+
+def register():
+    for c in classes:
+        bpy.utils.register_class(c)
+    bpy.types.TOPBAR_MT_file_export.append(menu_export)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_file_export.remove(menu_export)
+    for c in reversed(classes):
+        bpy.utils.unregister_class(c)

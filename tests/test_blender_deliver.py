@@ -100,3 +100,35 @@ def test_web_viewer_and_glb(thermal, tmp_path):
     assert bpy.context.view_layer.objects.active == obj   # the selection given back
     with pytest.raises(RuntimeError, match="already exists"):
         bpy.ops.thermal3d.export_viewer(filepath=str(path))
+
+
+def test_file_export_offers_the_thermal_deliverables(thermal, tmp_path):
+    """File > Export > Thermal 3D: the thermal glTF (the batch's model.glb, temperatures
+    recoverable), orthophoto, point cloud and web viewer."""
+    from helpers.recording_layout import FakePanel
+
+    bpy, obj = thermal
+    menus = [f for f in bpy.types.TOPBAR_MT_file_export._dyn_ui_initialize()
+             if getattr(f, "__name__", "") == "menu_export"]
+    assert len(menus) == 1
+    top = FakePanel()
+    menus[0](top, bpy.context)
+    assert top.layout.log == [("menu", "TOPBAR_MT_thermal3d_export", None)]
+    sub = FakePanel()
+    bpy.types.TOPBAR_MT_thermal3d_export.draw(sub, bpy.context)
+    assert sub.layout.operators() == ["thermal3d.export_glb", "thermal3d.export_orthophoto",
+                                      "thermal3d.export_points", "thermal3d.export_viewer"]
+    glb = tmp_path / "model.glb"
+    assert bpy.ops.thermal3d.export_glb(filepath=str(glb)) == {"FINISHED"}
+    T, meta = read_glb_temperatures(glb.read_bytes())
+    import importlib
+
+    ts = importlib.import_module("bl_ext.user_default.thermal3d.operators.thermal_scene")
+    want = ts.texture_of(obj)
+    f = np.isfinite(want)
+    assert np.array_equal(np.isfinite(T), f) and np.max(np.abs(T[f] - want[f])) <= 0.0006
+    before = glb.read_bytes()
+    with pytest.raises(RuntimeError, match="already exists. Tick Overwrite"):
+        bpy.ops.thermal3d.export_glb(filepath=str(glb))
+    assert glb.read_bytes() == before
+    assert bpy.ops.thermal3d.export_glb(filepath=str(glb), overwrite=True) == {"FINISHED"}
