@@ -30,10 +30,7 @@ _cache: dict = {}
 def _channels(mat):
     from ..addon.formats.exr import read_exr
 
-    path = bpy.path.abspath(mat.get("thermal3d_exr", ""))
-    if not path or not os.path.isfile(path):
-        raise SurveyError("the texture's temperature.exr is not found.", path or None,
-                          hint="Project the thermal images again or restore the file.")
+    path = thermal_scene.exr_path(mat)
     key = (path, os.path.getmtime(path))
     if _cache.get("key") != key:
         _cache["key"] = key

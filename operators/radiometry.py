@@ -53,11 +53,7 @@ def corrected_texture(obj, settings) -> tuple[np.ndarray, dict]:
     correction = correction_of(settings)
     angle = distance = None
     if settings.view_angle or settings.use_atmosphere:
-        path = bpy.path.abspath(mat.get("thermal3d_exr", ""))
-        if not path:
-            raise SurveyError("the texture's temperature.exr (view angles, distances) is not "
-                              "known.", hint="Turn off the view-angle and atmosphere "
-                                             "corrections or project again.")
+        path = thermal_scene.exr_path(mat)      # the view angles and distances
         ch = read_exr(path)[0]
         angle = ch["angle"][surface.rows, surface.cols]
         if settings.use_atmosphere:

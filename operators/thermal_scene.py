@@ -9,6 +9,8 @@ exporter flips it back, so TEXCOORD_0 addresses temperature.exr like any glTF te
 
 from __future__ import annotations
 
+import os
+
 import bpy
 import numpy as np
 
@@ -169,6 +171,24 @@ def atlas_from_object(obj):
                  vmap.astype(np.int64), chart.astype(np.int64), int(info["padding"]))
 
 
+#: What to do when a .blend's output files are not where it expects them.
+MOVED_HINT = ("Put the projection's output folder back where it was (or beside the .blend, "
+              "as it was when projected), or project again.")
+
+
+def exr_path(mat) -> str:
+    """The file path of the material's temperature.exr (relative paths resolved against the
+    .blend); SurveyError naming it when it is not there."""
+    from ..addon.errors import SurveyError
+
+    stored = mat.get("thermal3d_exr", "") if mat is not None else ""
+    path = bpy.path.abspath(stored) if stored else ""
+    if not path or not os.path.isfile(path):
+        raise SurveyError("the projection's temperature.exr is not found.", path or None,
+                          hint=MOVED_HINT)
+    return path
+
+
 def texture_of(obj) -> np.ndarray:
     """(H, W) float32 °C (rows top-down) of the object's Thermal 3D material's temperature
     image (the corrected one when a correction was applied)."""
@@ -183,8 +203,16 @@ def texture_of(obj) -> np.ndarray:
 
 
 def image_temperatures(img) -> np.ndarray:
-    """(H, W) float32 °C, rows top-down, NaN where the image's alpha marks no data."""
+    """(H, W) float32 °C, rows top-down, NaN where the image's alpha marks no data;
+    SurveyError naming the file when the image holds no pixels (an unpacked EXR that is not
+    where the .blend expects it: the .blend moved without its output folder)."""
     W, H = img.size
+    if W == 0 or H == 0 or not img.has_data:
+        from ..addon.errors import SurveyError
+
+        path = bpy.path.abspath(img.filepath) if img.filepath else None
+        raise SurveyError(f"the temperatures of '{img.name}' are not in this .blend and their "
+                          "file is not found.", path, hint=MOVED_HINT)
     px = np.empty(W * H * img.channels, np.float32)
     img.pixels.foreach_get(px)
     px = px.reshape(H, W, img.channels)[::-1]

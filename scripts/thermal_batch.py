@@ -373,9 +373,10 @@ def run(args) -> int:
                          points if validating else None)
             elif extra_report:
                 t3d.tasks.write_json(os.path.join(stage.path, "report.json"), extra_report)
-            for mat in bpy.data.materials:       # the .blend names the files' final places
-                if "thermal3d_exr" in mat:
-                    mat["thermal3d_exr"] = stage.final(mat["thermal3d_exr"])
+            for mat in bpy.data.materials:       # the .blend finds the EXR beside itself
+                if "thermal3d_exr" in mat and os.path.dirname(mat["thermal3d_exr"]) == \
+                        stage.path:
+                    mat["thermal3d_exr"] = "//" + os.path.basename(mat["thermal3d_exr"])
             bpy.ops.wm.save_as_mainfile(filepath=os.path.join(stage.path, "model.blend"),
                                         compress=True, copy=True)
             stage.commit()

@@ -460,3 +460,26 @@ def test_range_modes_legend_and_mask_preview(blank, small_survey, tmp_path):
         filepath=os.path.join(small_survey["colmap_celsius"], tif)) == {"FINISHED"}
     prev = next(i for i in bpy.data.images if i.name.startswith("Mask preview"))
     assert json.loads(prev["thermal3d_mask"])["kept"] > 0
+
+
+def test_an_unpacked_texture_whose_file_is_gone_is_named(blank, small_survey, tmp_path):
+    """Project Thermal Images reads its EXR from the output folder (not packed): with that
+    folder gone, the operators say which file is missing instead of an IndexError."""
+    import shutil
+
+    bpy = blank
+    mesh, survey = import_survey(bpy, small_survey)
+    out = tmp_path / "out"
+    bpy.ops.thermal3d.project(survey=survey, image_dir=small_survey["colmap_celsius"],
+                              output_dir=str(out))
+    blend = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    shutil.rmtree(out)
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    thermal = next(o for o in bpy.data.objects if o.name.endswith(" thermal"))
+    bpy.context.view_layer.objects.active = thermal
+    with pytest.raises(RuntimeError, match="not in this .blend and their file is not found"):
+        bpy.ops.thermal3d.correction_apply()
+    with pytest.raises(RuntimeError, match="not in this .blend and their file is not found"):
+        bpy.ops.thermal3d.roi_add(source="GROW", low=10.0, high=20.0,
+                                  seed=tuple(thermal.data.vertices[0].co))

@@ -328,3 +328,36 @@ def test_vendored_three_bundle_is_reproducible(web_tools, tmp_path):
     assert out.read_bytes() == open(viewer.BUNDLE, "rb").read(), \
         "addon/delivery/viewer/three-bundle.min.js differs from tests/web's pinned build: run " \
         "`npm run build-viewer-bundle` in tests/web"
+
+
+@pytest.mark.blender
+def test_a_moved_model_blend_finds_its_files_or_says_what_is_missing(blank, ext, job, tmp_path):
+    """The batch's model.blend names its EXR relative to itself: copied with its folder it
+    reads the copy (not the old path); copied alone, the operators that need the EXR say
+    which file is missing and what to do, instead of an IndexError or the old run's data."""
+    bpy = blank
+    moved = tmp_path / "moved"
+    shutil.copytree(job["out"], moved)
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    shutil.copy(job["out"] / "model.blend", alone / "model.blend")
+    ts = ext.operators.thermal_scene
+    bpy.ops.wm.open_mainfile(filepath=str(moved / "model.blend"))
+    mat = next(m for m in bpy.data.materials if "thermal3d_exr" in m)
+    assert mat["thermal3d_exr"] == "//temperature.exr"
+    assert ts.exr_path(mat) == str(moved / "temperature.exr")
+    obj = bpy.data.objects["mesh thermal"]
+    T = ts.texture_of(obj)                               # packed: travels with the .blend
+    bpy.ops.wm.open_mainfile(filepath=str(alone / "model.blend"))
+    mat = next(m for m in bpy.data.materials if "thermal3d_exr" in m)
+    with pytest.raises(ext.addon.errors.SurveyError) as e:
+        ts.exr_path(mat)
+    assert e.value.path == str(alone / "temperature.exr") and "output folder" in e.value.hint
+    obj = bpy.data.objects["mesh thermal"]
+    assert np.array_equal(ts.texture_of(obj), T, equal_nan=True)
+    bpy.context.view_layer.objects.active = obj
+    s = bpy.context.scene.thermal3d_radiometry
+    s.use_atmosphere = True
+    with pytest.raises(RuntimeError, match="temperature.exr is not found. Put the "
+                                           "projection's output folder back"):
+        bpy.ops.thermal3d.correction_apply()
