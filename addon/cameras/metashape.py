@@ -113,6 +113,11 @@ def _parse(path) -> _Node:
     except expat.ExpatError as exc:
         raise SurveyError(f"the XML is malformed ({expat.errors.messages[exc.code]}, "
                           f"column {exc.offset + 1}).", path, exc.lineno, _REEXPORT)
+    except LookupError as exc:            # an encoding Python does not know
+        raise SurveyError(f"the XML declares an encoding that cannot be read ({exc}).", path,
+                          1, _REEXPORT) from None
+    if not root:
+        raise SurveyError("the file holds no XML element.", path, hint=_REEXPORT)
     return root[0]
 
 

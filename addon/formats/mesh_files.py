@@ -61,14 +61,28 @@ def _ply_header(data: bytes, path: str):
                               hint=_FIX) from None
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
         raise SurveyError(f"unknown PLY format {fmt!r}.", path, hint=_FIX)
-    start = data.index(b"\n", end) + 1
-    return fmt, elements, start, len(lines) + 1
+    nl = data.find(b"\n", end)
+    if nl < 0:
+        raise SurveyError("the PLY header does not end with a line break (truncated?).", path,
+                          hint=_FIX)
+    return fmt, elements, nl + 1, len(lines) + 1
 
 
 def _check_ply(path: str) -> None:
     with open(path, "rb") as f:
         data = f.read()
     fmt, elements, start, header_lines = _ply_header(data, path)
+    for el in elements:
+        names = [p[3] for p in el["props"]]
+        if len(set(names)) != len(names):
+            raise SurveyError(f"the PLY element '{el['name']}' names a property twice "
+                              f"({', '.join(names)}).", path, el["line"], hint=_FIX)
+        if el["name"] == "vertex" and not {"x", "y", "z"} <= set(names):
+            raise SurveyError("the PLY vertices have no x, y and z properties "
+                              f"({', '.join(names) or 'none'}).", path, el["line"], hint=_FIX)
+        if el["count"] < 0:
+            raise SurveyError(f"the PLY header gives {el['count']} {el['name']} records.",
+                              path, el["line"], hint=_FIX)
     if fmt == "ascii":
         _check_ply_ascii(data[start:].decode("ascii", "replace").splitlines(), elements, path,
                          header_lines)

@@ -592,8 +592,9 @@ def _read_tiff(path: str, expected_size=None) -> tuple[np.ndarray, dict, int]:
     except IsADirectoryError:
         raise SurveyError("this is a folder, not a radiometric image.", path,
                           hint="Give the TIFF file.") from None
-    except tifffile.TiffFileError as e:
-        raise SurveyError(f"not a readable TIFF ({e}).", path,
+    except (tifffile.TiffFileError, IndexError, KeyError, ValueError, TypeError,
+            OverflowError, MemoryError) as e:      # a damaged header, however it fails
+        raise SurveyError(f"not a readable TIFF ({e or type(e).__name__}).", path,
                           hint="Radiometric images must be single-band TIFFs; check the file is "
                                "complete, or export it again.") from None
     except OSError as e:
