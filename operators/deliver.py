@@ -16,7 +16,13 @@ from bpy.props import BoolProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
 from ..addon.errors import SurveyError
-from .thermal_scene import active_thermal_object, atlas_from_object, texture_of
+from ..addon.outputs import check_new
+from .thermal_scene import (
+    OVERWRITE_FILE_HINT,
+    active_thermal_object,
+    atlas_from_object,
+    texture_of,
+)
 
 
 def channels_of(obj) -> dict:
@@ -202,14 +208,13 @@ class THERMAL3D_OT_export_glb(_ThermalObjectOperator, bpy.types.Operator, Export
                             description="Replace an existing file of this name")
 
     def execute(self, context):
-        from ..addon.outputs import check_new
         from .gltf_export import export_thermal_glb
 
         obj = active_thermal_object(context)
         path = bpy.path.abspath(self.filepath)
         try:
             check_new(path, self.overwrite, "the GLB file", folder=True,
-                      hint="Tick Overwrite or choose another name; nothing was overwritten.")
+                      hint=OVERWRITE_FILE_HINT)
             export_thermal_glb(obj, path)
         except SurveyError as e:
             self.report({"ERROR"}, str(e))

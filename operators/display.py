@@ -107,7 +107,7 @@ class THERMAL3D_OT_export_legend(bpy.types.Operator, ExportHelper):
         path = bpy.path.abspath(self.filepath)
         try:
             check_new(path, self.overwrite, "the legend file", folder=False,
-                      hint="Tick Overwrite or choose another name; nothing was overwritten.")
+                      hint=thermal_scene.OVERWRITE_FILE_HINT)
             colorbar.write_legend_png(path, s.range_min, s.range_max, s.palette,
                                       width=self.width, height=self.height, reverse=s.reverse,
                                       overwrite=self.overwrite)

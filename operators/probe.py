@@ -214,9 +214,6 @@ class THERMAL3D_OT_probe(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
 
-OVERWRITE = "Tick Overwrite or choose another name; nothing was overwritten."
-
-
 class THERMAL3D_OT_profile(bpy.types.Operator):
     """Temperature profile along the surface between the two selected measurement points:
     a CSV and a PNG plot"""
@@ -253,7 +250,8 @@ class THERMAL3D_OT_profile(bpy.types.Operator):
                 raise SurveyError("no file chosen.", hint="Give the CSV file to write.")
             png = os.path.splitext(path)[0] + ".png"
             for p in (path, png):      # asked first: nothing is computed for nothing
-                check_new(p, self.overwrite, "the file", hint=OVERWRITE, folder=True)
+                check_new(p, self.overwrite, "the file",
+                          hint=thermal_scene.OVERWRITE_FILE_HINT, folder=True)
             _thermal(obj)
             atlas = thermal_scene.atlas_from_object(obj)
             surface = rasterize(atlas)

@@ -171,6 +171,9 @@ def atlas_from_object(obj):
                  vmap.astype(np.int64), chart.astype(np.int64), int(info["padding"]))
 
 
+#: The refusal's hint of an operator with an Overwrite option (one file of the user's own
+#: choosing, never replaced unless ticked).
+OVERWRITE_FILE_HINT = "Tick Overwrite or choose another name; nothing was overwritten."
 #: What to do when a .blend's output files are not where it expects them.
 MOVED_HINT = ("Put the projection's output folder back where it was (or beside the .blend, "
               "as it was when projected), or project again.")
