@@ -1,15 +1,29 @@
-"""What Blender's mesh importers do not refuse: checks of PLY and OBJ files before import.
+"""What Blender's mesh importers do not refuse: checks of PLY, OBJ and glTF files before import.
 
 Blender's PLY reader turns a NaN coordinate into (0, 0, 0) and drops a face that names a
-vertex the file does not have; its OBJ reader does the same with faces. Both would give a
-survey a silently different surface. :func:`check_mesh_file` reads the vertices and faces
-itself (PLY ASCII and binary, OBJ) and raises SurveyError naming the file and, for text, the
-line. glTF files are left to Blender's importer, which validates their accessors.
+vertex the file does not have; its OBJ reader does the same with faces, and its glTF reader
+takes NaN positions, indices past the vertex count and accessors that point past the end of
+their buffer. Each would give a survey a silently different surface. :func:`check_mesh_file`
+reads the vertices and faces itself (PLY ASCII and binary, OBJ, glTF 2.0 as .gltf with
+external or base64 ``data:`` buffers and as .glb) and raises SurveyError naming the file and,
+for text, the line; glTF messages name the mesh, primitive, accessor and bufferView.
+
+glTF conventions: a buffer's file must lie in the .gltf's folder (a relative URI with no
+``..``, no drive, no absolute path or URL: nothing outside it is read); Draco and meshopt
+compressed data cannot be checked and is refused; every declared count and offset is checked
+against the bytes actually there before anything is read, and accessors are numpy views of
+the file's bytes (no copy), so memory stays bounded by the file size.
 """
 
 from __future__ import annotations
 
+import base64
+import binascii
+import json
 import os
+import re
+import struct
+from urllib.parse import unquote
 
 import numpy as np
 
@@ -23,13 +37,16 @@ _FIX = "Export the mesh again from the reconstruction software."
 
 
 def check_mesh_file(path: str) -> None:
-    """SurveyError for a PLY or OBJ file with a non-finite vertex coordinate or a face that
-    names a vertex it does not have (other formats: nothing is checked here)."""
+    """SurveyError for a PLY, OBJ, glTF or GLB file with a non-finite vertex coordinate, a
+    face that names a vertex it does not have, or (glTF) data that is not where the file says
+    (other formats: nothing is checked here)."""
     ext = os.path.splitext(path)[1].lower()
     if ext == ".ply":
         _check_ply(path)
     elif ext == ".obj":
         _check_obj(path)
+    elif ext in (".gltf", ".glb"):
+        _check_gltf(path, ext)
 
 
 # ------------------------------------------------------------------------------ PLY
@@ -229,3 +246,392 @@ def _check_obj(path: str) -> None:
                 if i == 0 or not 1 <= v <= n_vert:
                     raise SurveyError(f"this face names vertex {i}, but only {n_vert} "
                                       "vertices are defined before it.", path, no, hint=_FIX)
+
+
+# ------------------------------------------------------------------------------ glTF
+
+_GL_DTYPES = {5120: "i1", 5121: "u1", 5122: "i2", 5123: "u2", 5125: "u4", 5126: "f4"}
+_GL_NAMES = {5120: "BYTE", 5121: "UNSIGNED_BYTE", 5122: "SHORT", 5123: "UNSIGNED_SHORT",
+             5125: "UNSIGNED_INT", 5126: "FLOAT"}
+_GL_NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+_INDEX_TYPES = (5121, 5123, 5125)
+_DRACO, _MESHOPT = "KHR_draco_mesh_compression", "EXT_meshopt_compression"
+_UNCOMPRESSED = "Export the mesh again as uncompressed glTF/GLB (no Draco or meshopt " \
+                "compression): compressed data cannot be checked before import."
+_AGAIN = "Copy or export the file again."
+_SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*:")
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _check_gltf(path: str, ext: str) -> None:
+    with open(path, "rb") as f:
+        data = f.read()
+    if ext == ".glb":
+        raw, blob = _glb_chunks(data, path)
+    else:
+        raw, blob = data, None
+    _Gltf(_gltf_json(raw, path, ext == ".gltf"), blob, path).check()
+
+
+def _glb_chunks(data: bytes, path: str):
+    """(JSON chunk bytes, BIN chunk as a memoryview or None) of a GLB file's contents."""
+    if len(data) < 12 or data[:4] != b"glTF":
+        raise SurveyError("this is not a GLB file (it does not start with 'glTF').", path,
+                          hint=_FIX)
+    version, length = struct.unpack_from("<II", data, 4)
+    if version != 2:
+        raise SurveyError(f"this is a glTF {version} binary; only glTF 2.0 is read.", path,
+                          hint=_FIX)
+    if length != len(data):
+        why = "truncated" if length > len(data) else "bytes after its end"
+        raise SurveyError(f"the GLB header gives {length} bytes but the file has {len(data)} "
+                          f"({why}).", path, hint=_AGAIN)
+    chunks, pos = [], 12
+    while pos < length:
+        if pos + 8 > length:
+            raise SurveyError(f"the file ends inside the header of GLB chunk {len(chunks)} "
+                              "(truncated).", path, hint=_AGAIN)
+        n, kind = struct.unpack_from("<I4s", data, pos)
+        if pos + 8 + n > length:
+            raise SurveyError(f"GLB chunk {len(chunks)} claims {n} bytes but only "
+                              f"{length - pos - 8} follow (truncated).", path, hint=_AGAIN)
+        if kind == b"BIN\x00" and len(chunks) != 1:
+            raise SurveyError(f"GLB chunk {len(chunks)} is a BIN chunk; the only one allowed "
+                              "is the chunk after the JSON.", path, hint=_FIX)
+        chunks.append((kind, pos + 8, n))
+        pos += 8 + n
+    if not chunks or chunks[0][0] != b"JSON":
+        raise SurveyError("the first GLB chunk is not the JSON chunk.", path, hint=_FIX)
+    _, start, n = chunks[0]
+    blob = None
+    if len(chunks) > 1 and chunks[1][0] == b"BIN\x00":
+        blob = memoryview(data)[chunks[1][1]:chunks[1][1] + chunks[1][2]]
+    return data[start:start + n], blob
+
+
+def _gltf_json(raw: bytes, path: str, text_file: bool) -> dict:
+    """The glTF JSON object (UTF-8, a byte-order mark tolerated); line numbers are given for
+    a .gltf, whose lines are the file's."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SurveyError(f"the glTF JSON is not UTF-8 text (byte 0x{raw[e.start]:02x} at "
+                          f"offset {e.start}).", path, hint=_FIX) from None
+    try:
+        doc = json.loads(text[1:] if text.startswith("\ufeff") else text)
+    except json.JSONDecodeError as e:
+        where = "" if text_file else f" (line {e.lineno} of the JSON chunk)"
+        raise SurveyError(f"the glTF JSON cannot be read: {e.msg}{where}.", path,
+                          e.lineno if text_file else None, hint=_FIX) from None
+    except (ValueError, RecursionError) as e:       # huge integers, absurd nesting
+        raise SurveyError(f"the glTF JSON cannot be read ({type(e).__name__}).", path,
+                          hint=_FIX) from None
+    if not isinstance(doc, dict):
+        raise SurveyError(f"the glTF JSON is a {type(doc).__name__}, not an object.", path,
+                          hint=_FIX)
+    return doc
+
+
+class _Gltf:
+    """Checks of one parsed glTF document: positions and indices of every mesh primitive.
+
+    Errors name the file and the element (``mesh m primitive p``, ``accessor a``,
+    ``bufferView v``, ``buffer b``, all 0-based as in the JSON)."""
+
+    def __init__(self, doc: dict, blob, path: str):
+        self.doc, self.blob, self.path = doc, blob, path
+        self.folder = os.path.dirname(os.path.abspath(path))
+        self.buffers: dict[int, memoryview] = {}
+        self.positions: dict[int, int] = {}          # POSITION accessor checked -> count
+        self.indices: set[tuple[int, int]] = set()   # (indices accessor, vertex count) checked
+        self.spans: set[tuple[int, int]] = set()     # (accessor, count) whose bytes fit
+        used = self.strings("extensionsUsed") + self.strings("extensionsRequired")
+        self.quantized = "KHR_mesh_quantization" in used
+
+    def fail(self, message: str, hint: str = _FIX):
+        raise SurveyError(message, self.path, hint=hint)
+
+    def strings(self, key: str) -> list:
+        v = self.doc.get(key, [])
+        if not isinstance(v, list) or not all(isinstance(s, str) for s in v):
+            self.fail(f"the glTF '{key}' is not a list of names.")
+        return v
+
+    def num(self, obj: dict, key: str, who: str, default=None, lo: int = 0) -> int:
+        v = obj.get(key, default)
+        if v is None:
+            self.fail(f"{who} has no {key}.")
+        if not _is_int(v) or v < lo:
+            self.fail(f"{who} has {key} {v!r}; it must be a whole number >= {lo}.")
+        return v
+
+    def item(self, key: str, i, who: str) -> dict:
+        arr = self.doc.get(key, [])
+        n = len(arr) if isinstance(arr, list) else 0
+        if not _is_int(i) or not 0 <= i < n:
+            self.fail(f"{who} names {key[:-1]} {i!r}, but the file has {n} {key}.")
+        if not isinstance(arr[i], dict):
+            self.fail(f"{key[:-1]} {i} is not a JSON object.")
+        return arr[i]
+
+    # -------------------------------------------------------------------- the document
+
+    def check(self) -> None:
+        asset = self.doc.get("asset")
+        version = asset.get("version") if isinstance(asset, dict) else None
+        if not isinstance(version, str) or version.split(".")[0] != "2":
+            self.fail(f"the glTF asset version is {version!r}; only glTF 2.0 is read.")
+        required = self.strings("extensionsRequired")
+        for ext in (_DRACO, _MESHOPT):
+            if ext in required:
+                self.fail(f"the mesh is compressed ({ext}).", _UNCOMPRESSED)
+        meshes = self.doc.get("meshes", [])
+        if not isinstance(meshes, list):
+            self.fail("the glTF 'meshes' is not a list.")
+        for m, mesh in enumerate(meshes):
+            prims = mesh.get("primitives") if isinstance(mesh, dict) else None
+            if not isinstance(prims, list):
+                self.fail(f"mesh {m} has no list of primitives.")
+            for p, prim in enumerate(prims):
+                if not isinstance(prim, dict):
+                    self.fail(f"mesh {m} primitive {p} is not a JSON object.")
+                self.primitive(prim, f"mesh {m} primitive {p}")
+
+    def primitive(self, prim: dict, who: str) -> None:
+        ext = prim.get("extensions", {})
+        if isinstance(ext, dict) and _DRACO in ext:
+            self.fail(f"{who} is compressed ({_DRACO}).", _UNCOMPRESSED)
+        mode = self.num(prim, "mode", who, 4)
+        if mode > 6:
+            self.fail(f"{who} has mode {mode}; glTF modes are 0 to 6 (4: triangles).")
+        attrs = prim.get("attributes")
+        if not isinstance(attrs, dict) or "POSITION" not in attrs:
+            self.fail(f"{who} has no POSITION attribute.")
+        n_vert = self.position(attrs["POSITION"], who)
+        for name, a in attrs.items():
+            if name != "POSITION":
+                self.attribute(a, n_vert, f"{who} {name}")
+        if "indices" in prim:
+            n_corner = self.index(prim["indices"], n_vert, who)
+        else:
+            n_corner = n_vert
+        if mode == 4 and n_corner % 3:
+            what = "indices" if "indices" in prim else "vertices (no indices)"
+            self.fail(f"{who} is a triangle list of {n_corner} {what}, not a multiple of 3.")
+
+    def position(self, i, who: str) -> int:
+        """Vertex count of POSITION accessor ``i`` after checking that it is VEC3 (FLOAT, or
+        integers under KHR_mesh_quantization), fits its buffer and is finite."""
+        if _is_int(i) and i in self.positions:
+            return self.positions[i]
+        comps = (5126, 5120, 5121, 5122, 5123) if self.quantized else (5126,)
+        base, sparse, n = self.accessor(i, f"{who} POSITION", ("VEC3",), comps)
+        if base is not None and base.dtype.kind == "f":
+            bad = ~np.isfinite(base).all(axis=1)
+            if sparse is not None:
+                bad[sparse[0]] = False                # replaced by the sparse values
+            self.finite(bad, base, i, who, "")
+        if sparse is not None and sparse[1].dtype.kind == "f":
+            self.finite(~np.isfinite(sparse[1]).all(axis=1), sparse[1], i, who, "sparse ",
+                        sparse[0])
+        self.positions[i] = n
+        return n
+
+    def finite(self, bad, xyz, i, who, kind, rows=None) -> None:
+        k = np.flatnonzero(bad)
+        if len(k):
+            v = int(k[0] if rows is None else rows[k[0]])
+            self.fail(f"{who}: {kind}vertex {v} of POSITION (accessor {i}) has a non-finite "
+                      f"coordinate {tuple(float(c) for c in xyz[k[0]])} ({len(k)} such "
+                      "vertices).")
+
+    def index(self, i, n_vert: int, who: str) -> int:
+        """Index count of indices accessor ``i`` after checking that it is an unsigned SCALAR
+        accessor that fits its buffer and names only vertices 0 to ``n_vert - 1``."""
+        if _is_int(i) and (i, n_vert) in self.indices:
+            return self.doc["accessors"][i]["count"]
+        base, sparse, n = self.accessor(i, f"{who} indices", ("SCALAR",), _INDEX_TYPES,
+                                        packed=True)
+        if n:
+            top = int(base.max()) if base is not None else 0
+            if sparse is not None:
+                top = max(top, int(sparse[1].max()))
+            if top >= n_vert:
+                self.bad_index(base, sparse, n, n_vert, i, who)
+        self.indices.add((i, n_vert))
+        return n
+
+    def bad_index(self, base, sparse, n, n_vert, i, who) -> None:
+        values = np.zeros(n, np.int64) if base is None else base[:, 0].astype(np.int64)
+        if sparse is not None:
+            values[sparse[0]] = sparse[1][:, 0]
+        k = int(np.flatnonzero(values >= n_vert)[0])
+        self.fail(f"{who}: index {k} (triangle {k // 3}) of accessor {i} names vertex "
+                  f"{int(values[k])}, but POSITION has {n_vert} vertices (0 to {n_vert - 1}).")
+
+    def attribute(self, i, n_vert: int, who: str) -> None:
+        """Another vertex attribute: as many elements as POSITION, inside its buffer."""
+        acc = self.item("accessors", i, who)
+        n = self.num(acc, "count", f"accessor {i} ({who})")
+        if n != n_vert:
+            self.fail(f"{who} (accessor {i}) has {n} elements but POSITION has {n_vert}.")
+        if (i, n) not in self.spans:
+            self.accessor(i, who, tuple(_GL_NCOMP), tuple(_GL_DTYPES), read=False)
+
+    # -------------------------------------------------------------------- accessors
+
+    def accessor(self, i, who: str, types: tuple, comps: tuple, read: bool = True,
+                 packed: bool = False):
+        """(base (count, ncomp) view or None where the accessor has no bufferView (zeros),
+        sparse (indices, (n, ncomp) values) or None, count) of accessor ``i``, every byte
+        checked to lie inside its bufferView and buffer. ``read=False``: bounds only;
+        ``packed``: no byteStride allowed (index data)."""
+        acc = self.item("accessors", i, who)
+        what = f"accessor {i} ({who})"
+        ctype, atype = acc.get("componentType"), acc.get("type")
+        if not (_is_int(ctype) and ctype in comps and isinstance(atype, str)
+                and atype in types):
+            want = " or ".join(_GL_NAMES[c] for c in comps[:5]) + " " + "/".join(types[:4])
+            got = _GL_NAMES.get(ctype, ctype) if _is_int(ctype) else ctype
+            self.fail(f"{what} is {got} {atype}; it must be {want}.")
+        count = self.num(acc, "count", what)
+        dt = np.dtype("<" + _GL_DTYPES[ctype])
+        ncomp = _GL_NCOMP[atype]
+        elem = dt.itemsize * ncomp
+        if atype.startswith("MAT"):                 # each column padded to 4 bytes
+            cols = int(atype[3])
+            elem = cols * (-(-cols * dt.itemsize // 4) * 4)
+        base = None
+        if "bufferView" in acc:
+            off = self.num(acc, "byteOffset", what, 0)
+            base = self.span(acc["bufferView"], off, count, dt, ncomp, elem, what,
+                             elem if packed else None, read)
+        sparse = self.sparse(acc["sparse"], count, dt, ncomp, what, read) \
+            if "sparse" in acc else None
+        self.spans.add((i, count))
+        return base, sparse, count
+
+    def sparse(self, sp, count: int, dt, ncomp: int, what: str, read: bool):
+        swhat = f"the sparse part of {what}"
+        if not isinstance(sp, dict) or not isinstance(sp.get("indices"), dict) \
+                or not isinstance(sp.get("values"), dict):
+            self.fail(f"{swhat} has no indices and values objects.")
+        n = self.num(sp, "count", swhat, lo=1)
+        if n > count:
+            self.fail(f"{swhat} replaces {n} elements, but the accessor has {count}.")
+        ind, val = sp["indices"], sp["values"]
+        ictype = ind.get("componentType")
+        if not (_is_int(ictype) and ictype in _INDEX_TYPES):
+            self.fail(f"{swhat} has indices of componentType {ictype!r}; they must be "
+                      "UNSIGNED_BYTE, UNSIGNED_SHORT or UNSIGNED_INT.")
+        it = np.dtype("<" + _GL_DTYPES[ictype])
+        rows = self.span(ind.get("bufferView"), self.num(ind, "byteOffset", swhat, 0), n, it,
+                         1, it.itemsize, f"{swhat} (indices)", it.itemsize, read)
+        values = self.span(val.get("bufferView"), self.num(val, "byteOffset", swhat, 0), n,
+                           dt, ncomp, dt.itemsize * ncomp, f"{swhat} (values)",
+                           dt.itemsize * ncomp, read)
+        if not read:
+            return None
+        rows = rows[:, 0]
+        if int(rows.max()) >= count:
+            k = int(np.flatnonzero(rows >= count)[0])
+            self.fail(f"{swhat} replaces element {int(rows[k])}, but the accessor has {count} "
+                      f"(0 to {count - 1}).")
+        return rows, values
+
+    def span(self, v, offset: int, count: int, dt, ncomp: int, elem: int, what: str,
+             stride, read: bool):
+        """(count, ncomp) view of ``count`` elements of ``elem`` bytes at ``offset`` in
+        bufferView ``v`` (its byteStride, else tightly packed; ``stride``: indices and sparse
+        data, which must be packed), after checking that all of them lie inside the view and
+        the view inside its buffer."""
+        bv = self.item("bufferViews", v, what)
+        vwhat = f"bufferView {v}"
+        data = self.buffer(bv.get("buffer"), vwhat)
+        start = self.num(bv, "byteOffset", vwhat, 0)
+        length = self.num(bv, "byteLength", vwhat, lo=1)
+        if start + length > len(data):
+            self.fail(f"{vwhat} spans bytes {start} to {start + length} of buffer "
+                      f"{bv['buffer']}, which has {len(data)} bytes: it points past the end.",
+                      _AGAIN)
+        if stride is None:
+            stride = self.num(bv, "byteStride", vwhat, elem, lo=1)
+        elif bv.get("byteStride", stride) != stride:
+            self.fail(f"{vwhat} has byteStride {bv['byteStride']!r}, but {what} must be "
+                      "tightly packed (no byteStride).")
+        if stride < elem:
+            self.fail(f"{vwhat} has byteStride {stride}, less than one element of {what} "
+                      f"({elem} bytes).")
+        need = offset + stride * (count - 1) + elem if count else 0
+        if need > length:
+            self.fail(f"{what} needs {need} bytes of {vwhat} (byteOffset {offset}, {count} "
+                      f"elements of {elem} bytes every {stride}), which has {length}: it "
+                      "points past the end.", _AGAIN)
+        if not read:
+            return None
+        return np.ndarray((count, ncomp), dt, buffer=data, offset=start + offset,
+                          strides=(stride, dt.itemsize))
+
+    # -------------------------------------------------------------------- buffers
+
+    def buffer(self, b, who: str) -> memoryview:
+        """The bytes of buffer ``b`` (the GLB's BIN chunk, a base64 data: URI or a file in
+        the glTF's folder), no more than its byteLength."""
+        if _is_int(b) and b in self.buffers:
+            return self.buffers[b]
+        buf = self.item("buffers", b, who)
+        declared = self.num(buf, "byteLength", f"buffer {b}", lo=1)
+        uri = buf.get("uri")
+        if uri is None:
+            ext = buf.get("extensions", {})
+            if isinstance(ext, dict) and _MESHOPT in ext:
+                self.fail(f"buffer {b} is a meshopt fallback with no data ({_MESHOPT}).",
+                          _UNCOMPRESSED)
+            if b != 0 or self.blob is None:
+                self.fail(f"buffer {b} has no uri and no GLB binary chunk holds it.")
+            data = self.blob
+        elif not isinstance(uri, str):
+            self.fail(f"buffer {b} has uri {uri!r}, which is not text.")
+        elif uri.startswith("data:"):
+            data = self.data_uri(uri, b)
+        else:
+            data = self.buffer_file(uri, b)
+        if declared > len(data):
+            self.fail(f"buffer {b} declares {declared} bytes but holds {len(data)} "
+                      "(truncated).", _AGAIN)
+        self.buffers[b] = memoryview(data)[:declared]
+        return self.buffers[b]
+
+    def data_uri(self, uri: str, b: int) -> bytes:
+        head, _, payload = uri.partition(",")
+        if not head.endswith(";base64"):
+            self.fail(f"buffer {b} has a data: URI that is not base64 ({head[:40]!r}).")
+        try:
+            return base64.b64decode(payload, validate=True)
+        except (binascii.Error, ValueError):
+            self.fail(f"buffer {b} has a data: URI whose base64 text is damaged.", _AGAIN)
+
+    def buffer_file(self, uri: str, b: int) -> bytes:
+        name = unquote(uri)
+        norm = name.replace("\\", "/")
+        parts = norm.split("/")
+        if not norm.strip() or norm.startswith("/") or _SCHEME.match(norm) or ".." in parts \
+                or "\x00" in norm:
+            self.fail(f"buffer {b} has uri '{uri}', which points outside the folder of the "
+                      "glTF file (an absolute path, a drive, a URL or a '..' component): it is "
+                      "not read.", "Keep the glTF's .bin files in its folder and name them "
+                      "by relative paths, or export a .glb.")
+        full = os.path.join(self.folder, *[p for p in parts if p not in ("", ".")])
+        try:
+            with open(full, "rb") as f:
+                return f.read()
+        except FileNotFoundError:
+            self.fail(f"buffer {b}'s file '{name}' ({full}) does not exist.",
+                      "Copy the .bin file that came with the .gltf into its folder, or "
+                      "export a .glb.")
+        except OSError as e:
+            self.fail(f"buffer {b}'s file '{name}' ({full}) cannot be read "
+                      f"({e.strerror or e}).", "Check the file and its permissions.")
