@@ -2,6 +2,13 @@
 (palette, range, isotherms, colour bar), the regions of interest with their statistics, and
 the radiometric correction (emissivities, reflected temperature, atmosphere).
 Scene.thermal3d_display, .thermal3d_regions (+ _index), .thermal3d_radiometry.
+
+Temperatures are stored in °C (the .blend files and all the code read them so). Each absolute
+temperature X also has a companion X_K (for a name ending in _C: reflected_C → reflected_K)
+with unit='TEMPERATURE': its value is in kelvin, Blender shows it in the scene's temperature
+unit, and setting it sets the °C property (whose update then runs). The panels draw the
+companion where the scene has a unit system (panels.units). Temperature differences (a
+standard deviation) are in K = °C and have no companion: Blender would add 273.15 to them.
 """
 
 from __future__ import annotations
@@ -23,6 +30,51 @@ from ..addon.radiometry.materials import PRESETS
 from .display_scene import apply_display
 
 
+#: 0 °C in kelvin
+ZERO_CELSIUS_K = 273.15
+#: what a companion's description adds to the °C property's
+UNIT_NOTE = " (shown in the scene's temperature unit)"
+
+
+def kelvin_name(celsius: str) -> str:
+    """The name of the kelvin companion of a °C property: range_min → range_min_K,
+    reflected_C → reflected_K."""
+    return (celsius[:-2] if celsius.endswith("_C") else celsius) + "_K"
+
+
+def kelvin_companion(celsius: str, name: str, description: str, *, min=None, max=None,
+                     soft_min=None, soft_max=None, precision: int = 2):
+    """A FloatProperty(unit='TEMPERATURE') in kelvin that reads and writes the °C property
+    `celsius` of the same struct (PropertyGroup or operator). `name`, `description` and the
+    limits (in °C) are the °C property's: "°C" leaves the name and the description, the
+    limits gain 273.15 and the description says it is shown in the scene's unit. Setting it
+    assigns the °C property, so that property's update runs as if it were set itself."""
+
+    def get(self):
+        return getattr(self, celsius) + ZERO_CELSIUS_K
+
+    def set(self, value):
+        setattr(self, celsius, value - ZERO_CELSIUS_K)
+
+    limits = {k: v + ZERO_CELSIUS_K for k, v in (("min", min), ("max", max),
+                                                ("soft_min", soft_min), ("soft_max", soft_max))
+              if v is not None}
+    return FloatProperty(name=name.replace(" (°C)", "").replace(" °C", ""),
+                         description=description.replace(" (°C)", "") + UNIT_NOTE,
+                         unit="TEMPERATURE", precision=precision, get=get, set=set, **limits)
+
+
+def prefer_celsius(scene) -> bool:
+    """Show the scene's temperatures in °C where it shows them in the adaptive unit (which is
+    kelvin) of the metric system; True when it changed the scene's temperature unit. Nothing
+    else changes: a unit the user chose, and the imperial system (°F), stay."""
+    units = scene.unit_settings
+    if units.system == "METRIC" and units.temperature_unit == "ADAPTIVE":
+        units.temperature_unit = "CELSIUS"
+        return True
+    return False
+
+
 def _palette_items(self, context):
     return [(name, name.replace("-", " ").title(), f"{name} palette") for name in PALETTES]
 
@@ -40,6 +92,9 @@ class Thermal3DDisplaySettings(bpy.types.PropertyGroup):
                              description="Temperature (°C) at the bottom of the palette")
     range_max: FloatProperty(name="Max", default=30.0, update=_update, precision=2,
                              description="Temperature (°C) at the top of the palette")
+    range_min_K: kelvin_companion("range_min", "Min",
+                                  "Temperature (°C) at the bottom of the palette")
+    range_max_K: kelvin_companion("range_max", "Max", "Temperature (°C) at the top of the palette")
     use_below: BoolProperty(name="Below Colour", default=False, update=_update,
                             description="Show temperatures below Min in their own colour")
     below_color: FloatVectorProperty(name="Below", subtype="COLOR", size=3, min=0, max=1,
@@ -56,6 +111,10 @@ class Thermal3DDisplaySettings(bpy.types.PropertyGroup):
                                 description="Lower end of the isotherm band (°C)")
     isotherm_max: FloatProperty(name="To °C", default=20.0, update=_update,
                                 description="Upper end of the isotherm band (°C)")
+    isotherm_min_K: kelvin_companion("isotherm_min", "From °C",
+                                     "Lower end of the isotherm band (°C)")
+    isotherm_max_K: kelvin_companion("isotherm_max", "To °C",
+                                     "Upper end of the isotherm band (°C)")
     isotherm_color: FloatVectorProperty(name="Highlight", subtype="COLOR", size=3, min=0,
                                         max=1, default=(0.0, 1.0, 1.0), update=_update,
                                         description="Colour of the isotherm band")
@@ -90,8 +149,14 @@ class Thermal3DRegion(bpy.types.PropertyGroup):
                        description="Lowest temperature in the region (°C)")
     max: FloatProperty(name="Max (°C)",
                        description="Highest temperature in the region (°C)")
-    std: FloatProperty(name="Std (°C)",
-                       description="Standard deviation of the region's temperatures (°C)")
+    std: FloatProperty(name="Std (K)",
+                       description="Standard deviation of the region's temperatures (K, a "
+                                   "difference: the same number in °C)")
+    mean_K: kelvin_companion("mean", "Mean (°C)",
+                             "Area-weighted mean temperature of the region (°C)")
+    median_K: kelvin_companion("median", "Median (°C)", "Median temperature of the region (°C)")
+    min_K: kelvin_companion("min", "Min (°C)", "Lowest temperature in the region (°C)")
+    max_K: kelvin_companion("max", "Max (°C)", "Highest temperature in the region (°C)")
 
 
 def _preset_items(self, context):
@@ -117,6 +182,9 @@ class Thermal3DRadiometrySettings(bpy.types.PropertyGroup):
                               description="Emissivity of surfaces without a material entry")
     reflected_C: FloatProperty(name="Reflected T (°C)", default=20.0, min=-273.15, max=3000.0,
                                description="Reflected apparent temperature (ASTM E1862)")
+    reflected_K: kelvin_companion("reflected_C", "Reflected T (°C)",
+                                  "Reflected apparent temperature (ASTM E1862)",
+                                  min=-273.15, max=3000.0)
     image_emissivity: FloatProperty(name="Image ε", default=1.0, min=0.01, max=1.0,
                                     precision=3,
                                     description="Emissivity the images were computed with")
@@ -126,6 +194,9 @@ class Thermal3DRadiometrySettings(bpy.types.PropertyGroup):
     image_reflected_C: FloatProperty(name="Image Reflected T (°C)", default=20.0,
                                      min=-273.15, max=3000.0,
                                      description="Reflected T the images were computed with (°C)")
+    image_reflected_K: kelvin_companion("image_reflected_C", "Image Reflected T (°C)",
+                                        "Reflected T the images were computed with (°C)",
+                                        min=-273.15, max=3000.0)
     model: EnumProperty(name="Model", default="BAND",
                         items=[("BAND", "8-14 µm Band", "Planck radiance over the LWIR band"),
                                ("BROADBAND", "Broadband", "Stefan-Boltzmann, σT⁴")],
@@ -135,6 +206,9 @@ class Thermal3DRadiometrySettings(bpy.types.PropertyGroup):
                                              "texel's camera distance (FLIR model)")
     atmosphere_C: FloatProperty(name="Air T (°C)", default=10.0, min=-100.0, max=100.0,
                                 description="Air temperature between camera and surface (°C)")
+    atmosphere_K: kelvin_companion("atmosphere_C", "Air T (°C)",
+                                   "Air temperature between camera and surface (°C)",
+                                   min=-100.0, max=100.0)
     humidity: FloatProperty(name="Humidity (%)", default=70.0, min=0.0, max=100.0,
                             description="Relative humidity of the air (%)")
     view_angle: BoolProperty(name="View-Angle Emissivity", default=False,
