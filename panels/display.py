@@ -6,6 +6,7 @@ from __future__ import annotations
 import bpy
 
 from ..operators.display_scene import thermal_materials
+from .units import prop_temperature
 
 
 class THERMAL3D_PT_display(bpy.types.Panel):
@@ -22,8 +23,8 @@ class THERMAL3D_PT_display(bpy.types.Panel):
         layout.prop(s, "palette")
         layout.prop(s, "reverse")
         col = layout.column(align=True)
-        col.prop(s, "range_min")
-        col.prop(s, "range_max")
+        prop_temperature(col, context, s, "range_min")
+        prop_temperature(col, context, s, "range_max")
         layout.prop(s, "lock")
         for use, col in (("use_below", "below_color"), ("use_above", "above_color")):
             row = layout.row()
@@ -32,8 +33,8 @@ class THERMAL3D_PT_display(bpy.types.Panel):
         layout.prop(s, "use_isotherm")
         if s.use_isotherm:
             col = layout.column(align=True)
-            col.prop(s, "isotherm_min")
-            col.prop(s, "isotherm_max")
+            prop_temperature(col, context, s, "isotherm_min")
+            prop_temperature(col, context, s, "isotherm_max")
             col.prop(s, "isotherm_color")
             col.prop(s, "isotherm_rest")
         row = layout.row(align=True)

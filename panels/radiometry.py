@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import bpy
 
+from .units import prop_temperature
+
 
 class THERMAL3D_UL_emissivity(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_property,
@@ -27,15 +29,15 @@ class THERMAL3D_PT_radiometry(bpy.types.Panel):
         layout.use_property_split = True
         for p in ("model", "emissivity", "reflected_C", "image_emissivity",
                   "use_image_reflected"):
-            layout.prop(s, p)
+            prop_temperature(layout, context, s, p)
         if s.use_image_reflected:
-            layout.prop(s, "image_reflected_C")
+            prop_temperature(layout, context, s, "image_reflected_C")
         layout.prop(s, "view_angle")
         if s.view_angle:
             layout.prop(s, "view_angle_model")
         layout.prop(s, "use_atmosphere")
         if s.use_atmosphere:
-            layout.prop(s, "atmosphere_C")
+            prop_temperature(layout, context, s, "atmosphere_C")
             layout.prop(s, "humidity")
         layout.operator("thermal3d.material_emissivity_sync", icon="MATERIAL")
         layout.template_list("THERMAL3D_UL_emissivity", "", s, "materials", s,
