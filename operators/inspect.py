@@ -16,6 +16,7 @@ from ..addon.errors import SurveyError
 from ..addon.inspection import roi
 from ..addon.texturing.atlas import rasterize
 from . import thermal_scene
+from .properties import kelvin_companion
 
 _thermal_object = thermal_scene.active_thermal_object
 
@@ -63,6 +64,11 @@ class THERMAL3D_OT_roi_add(bpy.types.Operator):
                        description="Lowest temperature of a region grown from the 3D cursor (°C)")
     high: FloatProperty(name="High °C", default=20.0,
                         description="Highest temperature of a region grown from the 3D cursor (°C)")
+    # shown in the dialog in the scene's temperature unit; keyword arguments stay in °C
+    low_K: kelvin_companion("low", "Low °C",
+                            "Lowest temperature of a region grown from the 3D cursor (°C)")
+    high_K: kelvin_companion("high", "High °C",
+                             "Highest temperature of a region grown from the 3D cursor (°C)")
     seed: FloatVectorProperty(name="Seed", subtype="XYZ", size=3,
                               description="Surface point the range grows from (3D cursor)")
     name: StringProperty(name="Name", default="Region",
@@ -71,10 +77,24 @@ class THERMAL3D_OT_roi_add(bpy.types.Operator):
                          description="Also report the area share above this temperature (°C)")
     below: FloatProperty(name="Share Below", default=float("nan"),
                          description="Also report the area share below this temperature (°C)")
+    above_K: kelvin_companion("above", "Share Above",
+                              "Also report the area share above this temperature (°C)")
+    below_K: kelvin_companion("below", "Share Below",
+                              "Also report the area share below this temperature (°C)")
 
     @classmethod
     def poll(cls, context):
         return _thermal_object(context) is not None
+
+    def draw(self, context):
+        # imported here, not at the top: the panels package imports the operator modules
+        from ..panels.units import prop_temperature
+
+        layout = self.layout
+        layout.use_property_split = True
+        for p in ("source", "material", "vertex_group", "low", "high", "seed", "name", "above",
+                  "below"):
+            prop_temperature(layout, context, self, p)
 
     def invoke(self, context, event):
         if not self.properties.is_property_set("seed"):

@@ -31,6 +31,7 @@ from ..addon.texturing import warmup as kernels
 from ..addon.texturing.job import TexturingOptions
 from ..addon.texturing.projection import ProjectionParams
 from . import survey_scene, thermal_scene
+from .properties import kelvin_companion
 
 OVERWRITE_HINT = "Tick Overwrite or choose another output folder."
 
@@ -76,6 +77,13 @@ class _ProjectSettings:
                              description="Pixels below this temperature are not used (°C)")
     valid_max: FloatProperty(name="Max °C", default=200.0, min=-273.15, max=3000.0,
                              description="Pixels above this temperature are not used (°C)")
+    # shown in the redo panel in the scene's temperature unit; keyword arguments stay in °C
+    valid_min_K: kelvin_companion("valid_min", "Min °C",
+                                  "Pixels below this temperature are not used (°C)",
+                                  min=-273.15, max=3000.0)
+    valid_max_K: kelvin_companion("valid_max", "Max °C",
+                                  "Pixels above this temperature are not used (°C)",
+                                  min=-273.15, max=3000.0)
     texture_size: IntProperty(name="Texture Size", default=0, min=0, max=16384,
                               description="Atlas size in texels (0: from the texel size)")
     texel_size: FloatProperty(name="Texel Size", default=0.0, min=0.0, unit="LENGTH",
@@ -193,8 +201,11 @@ class _ProjectSettings:
             layout.prop(self, "offset")
         layout.prop(self, "use_valid_range")
         if self.use_valid_range:
-            layout.prop(self, "valid_min")
-            layout.prop(self, "valid_max")
+            # imported here, not at the top: the panels package imports the operator modules
+            from ..panels.units import prop_temperature
+
+            prop_temperature(layout, context, self, "valid_min")
+            prop_temperature(layout, context, self, "valid_max")
         for p in ("texture_size", "texel_size", "blend", "max_angle", "max_views",
                   "use_image_mask"):
             layout.prop(self, p)
