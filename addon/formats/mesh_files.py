@@ -34,6 +34,7 @@ _PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short":
               "uint": "u4", "uint32": "u4", "float": "f4", "float32": "f4", "double": "f8",
               "float64": "f8"}
 _FIX = "Export the mesh again from the reconstruction software."
+_INDEX_LISTS = ("vertex_indices", "vertex_index")
 
 
 def check_mesh_file(path: str) -> None:
@@ -70,6 +71,10 @@ def _ply_header(data: bytes, path: str):
             elif w[0] == "property":
                 if w[1] == "list":
                     prop = ("list", _PLY_TYPES[w[2]], _PLY_TYPES[w[3]], w[4])
+                    if prop[1][0] == "f" or (prop[2][0] == "f" and w[4] in _INDEX_LISTS):
+                        raise SurveyError(f"the PLY list '{w[4]}' has {w[2]} counts and {w[3]}"
+                                          " items; counts and vertex indices are integers.",
+                                          path, no, hint=_FIX)
                 else:
                     prop = ("scalar", _PLY_TYPES[w[1]], None, w[2])
                 elements[-1]["props"].append(prop)
@@ -149,8 +154,10 @@ def _check_binary_faces(el, order, data, pos, n_vert, path) -> int:
     n_faces = el["count"]
     first = int(np.frombuffer(data, ct, 1, pos)[0]) \
         if n_faces and pos + ct.itemsize <= len(data) else 3
-    uniform = np.dtype([("n", ct), ("v", it, (first,))] + [(k, rest[k]) for k in rest.names])
-    if pos + uniform.itemsize * n_faces <= len(data):
+    size = ct.itemsize + it.itemsize * first + rest.itemsize
+    # (a negative first count, or one the file cannot hold, is no dtype numpy can make)
+    if first >= 0 and pos + size * n_faces <= len(data) and size < 2 ** 31:
+        uniform = np.dtype([("n", ct), ("v", it, (first,))] + [(k, rest[k]) for k in rest.names])
         rec = np.frombuffer(data, uniform, count=n_faces, offset=pos)
         if np.all(rec["n"] == first):
             _check_indices(rec["v"], n_vert, path, None)
