@@ -16,7 +16,7 @@ from ..addon.images import masks
 from ..addon.outputs import check_new
 from ..addon.pipeline import images_range
 from . import thermal_scene
-from .display_scene import thermal_materials
+from .display_scene import thermal_materials, use_thermal_view
 
 
 def _texture_values(context) -> np.ndarray:
@@ -212,8 +212,24 @@ class THERMAL3D_OT_range_load(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class THERMAL3D_OT_use_thermal_view(bpy.types.Operator):
+    """Set the scene's view transform to Standard (no look, exposure 0, gamma 1), so the
+    model shows the palette's colours as the colour bar and the legend do; AgX and Filmic
+    tone-map them"""
+
+    bl_idname = "thermal3d.use_thermal_view"
+    bl_label = "Use Standard View Transform"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        was = use_thermal_view(context.scene)
+        if was:
+            self.report({"INFO"}, f"View transform: Standard (was {was}).")
+        return {"FINISHED"}
+
+
 classes = (THERMAL3D_OT_set_range, THERMAL3D_OT_export_legend, THERMAL3D_OT_mask_preview,
-           THERMAL3D_OT_range_save, THERMAL3D_OT_range_load)
+           THERMAL3D_OT_range_save, THERMAL3D_OT_range_load, THERMAL3D_OT_use_thermal_view)
 
 # Blender's own helper: registers in order, unregisters in reverse
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -171,7 +171,7 @@ class _ProjectSettings:
                               hint="Project again onto the mesh you want textured.")
         d = self._options.display
         thermal_scene.add_thermal_object(job, [source], coll, context.scene, self._exr,
-                                         d.palette, d.reverse, packed=False)
+                                         d.palette, d.reverse)
         cov = result.report["coverage"]
         self.report({"INFO"}, f"Projected {len(result.view_keys)} images: "
                               f"{cov['fraction'] * 100:.1f} % of the surface seen, "

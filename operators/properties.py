@@ -29,7 +29,6 @@ from ..addon.display.palettes import PALETTES
 from ..addon.radiometry.materials import PRESETS
 from .display_scene import apply_display
 
-
 #: 0 °C in kelvin
 ZERO_CELSIUS_K = 273.15
 #: what a companion's description adds to the °C property's
@@ -65,11 +64,16 @@ def kelvin_companion(celsius: str, name: str, description: str, *, min=None, max
 
 
 def prefer_celsius(scene) -> bool:
-    """Show the scene's temperatures in °C where it shows them in the adaptive unit (which is
-    kelvin) of the metric system; True when it changed the scene's temperature unit. Nothing
-    else changes: a unit the user chose, and the imperial system (°F), stay."""
+    """Show the scene's temperatures in °C: the first time Thermal 3D sets up a scene
+    (scene["thermal3d_units"] not yet set), a metric scene showing kelvin (Blender's default)
+    or the adaptive unit (also kelvin) is switched to Celsius. True when it changed the unit.
+    Once set up, the scene's unit is the user's: a later choice of kelvin stays, and so does
+    the imperial system (°F)."""
+    if scene.get("thermal3d_units"):
+        return False
+    scene["thermal3d_units"] = True
     units = scene.unit_settings
-    if units.system == "METRIC" and units.temperature_unit == "ADAPTIVE":
+    if units.system == "METRIC" and units.temperature_unit in ("ADAPTIVE", "KELVIN"):
         units.temperature_unit = "CELSIUS"
         return True
     return False

@@ -15,13 +15,20 @@ import bpy
 import numpy as np
 
 from ..addon.display.palettes import (
+    NO_DATA_RGB,
     PALETTES,
-    colorize,
     palette_lut,
     palette_name,
-    percentile_range,
 )
-from .display_scene import apply_display, srgb_to_linear
+from .display_scene import (
+    LUT_SIZE,
+    apply_display,
+    lut_coordinates,
+    palette_image,
+    srgb_to_linear,
+    use_thermal_view,
+)
+from .properties import prefer_celsius
 
 UV_NAME = "Thermal"
 MATERIAL_NAME = "Thermal 3D"
@@ -245,14 +252,6 @@ def float_image(name: str, T: np.ndarray) -> bpy.types.Image:
     return img
 
 
-def load_exr_image(path: str) -> bpy.types.Image:
-    """temperature.exr as a Blender image, Non-Color so no view transform touches it."""
-    img = bpy.data.images.load(path, check_existing=False)
-    img.colorspace_settings.name = "Non-Color"
-    img.alpha_mode = "CHANNEL_PACKED"  # A marks known texels; never premultiplied
-    return img
-
-
 def color_image(name: str, rgb: np.ndarray) -> bpy.types.Image:
     """A packed sRGB byte image from (H, W, 3) uint8 rows top-down."""
     H, W = rgb.shape[:2]
@@ -343,10 +342,13 @@ def _colour_rules(nt, T, palette_colour):
 
 
 def thermal_material(temperature: bpy.types.Image, vmin: float, vmax: float,
-                     palette: str = "iron", base_color: bpy.types.Image | None = None):
-    """Material: temperature image (Non-Color) -> Map Range [vmin, vmax] -> palette Color
-    Ramp -> Emission (what the viewport shows, live with the range); the colour-mapped
-    texture feeds Base Color so that glTF exports carry it."""
+                     palette: str = "iron", reverse: bool = False):
+    """Material: temperature image (Non-Color, Closest) -> Map Range [vmin, vmax] onto the
+    palette image's texel centres -> palette lookup (256 x 1 sRGB image, Closest: the colour
+    colorize and the legend give the same temperature) -> out-of-range / isotherm rules ->
+    Emission (what the viewport shows, live with the range; operators.display_scene). glTF
+    exports get the palette as a base-colour texture from the export hook
+    (operators.gltf_export), not from these nodes."""
     mat = bpy.data.materials.new(MATERIAL_NAME)
     use_nodes(mat)
     nt = mat.node_tree
@@ -364,16 +366,15 @@ def thermal_material(temperature: bpy.types.Image, vmin: float, vmax: float,
     rng.clamp = True
     rng.inputs["From Min"].default_value = vmin
     rng.inputs["From Max"].default_value = vmax
-    ramp = nt.nodes.new("ShaderNodeValToRGB")
-    ramp.name = ramp.label = "Palette"
-    lut = palette_lut(palette, 9)
-    els = ramp.color_ramp.elements
-    while len(els) > 2:
-        els.remove(els[-1])
-    for k, c in enumerate(lut):
-        e = els[k] if k < len(els) else els.new(k / 8.0)
-        e.position = k / 8.0
-        e.color = (*srgb_to_linear(c / 255.0), 1.0)
+    rng.inputs["To Min"].default_value, rng.inputs["To Max"].default_value = lut_coordinates()
+    uv = nt.nodes.new("ShaderNodeCombineXYZ")
+    uv.name = uv.label = "Palette coordinate"
+    uv.inputs["Y"].default_value = 0.5
+    lut = nt.nodes.new("ShaderNodeTexImage")
+    lut.name = lut.label = "Palette"
+    lut.image = palette_image(f"{mat.name} palette", palette_lut(palette, LUT_SIZE, reverse))
+    lut.interpolation = "Closest"
+    lut.extension = "EXTEND"
     emit = nt.nodes.new("ShaderNodeEmission")
     bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
     add = nt.nodes.new("ShaderNodeMixShader")
@@ -381,28 +382,19 @@ def thermal_material(temperature: bpy.types.Image, vmin: float, vmax: float,
     links = nt.links
     links.new(uvn.outputs["UV"], tex.inputs["Vector"])
     links.new(tex.outputs["Color"], rng.inputs["Value"])
-    links.new(rng.outputs["Result"], ramp.inputs["Fac"])
-    colour = _colour_rules(nt, tex.outputs["Color"], ramp.outputs["Color"])
-    nodata, shown = _mix(nt, "No data", tex.outputs["Alpha"], (0.5, 0.5, 0.5, 1.0), colour)
+    links.new(rng.outputs["Result"], uv.inputs["X"])
+    links.new(uv.outputs["Vector"], lut.inputs["Vector"])
+    colour = _colour_rules(nt, tex.outputs["Color"], lut.outputs["Color"])
+    grey = (*srgb_to_linear(np.asarray(NO_DATA_RGB) / 255.0), 1.0)  # as colorize's no data
+    nodata, shown = _mix(nt, "No data", tex.outputs["Alpha"], grey, colour)
     links.new(shown, emit.inputs["Color"])
     links.new(emit.outputs["Emission"], add.inputs[1])
     links.new(bsdf.outputs["BSDF"], add.inputs[2])
     links.new(add.outputs["Shader"], out.inputs["Surface"])
-    if base_color is not None:
-        ctex = nt.nodes.new("ShaderNodeTexImage")
-        ctex.name = ctex.label = "Palette texture"
-        ctex.image = base_color
-        links.new(uvn.outputs["UV"], ctex.inputs["Vector"])
-        links.new(ctex.outputs["Color"], bsdf.inputs["Base Color"])
     mat["thermal3d_range"] = [vmin, vmax]
     mat["thermal3d_palette"] = palette
+    mat["thermal3d_reverse"] = bool(reverse)
     return mat
-
-
-def colour_texture(T: np.ndarray, palette="iron", vrange=None):
-    """(rgb uint8 (H, W, 3), (vmin, vmax)) colour-mapped from the temperature channel."""
-    vmin, vmax = vrange or percentile_range(T)
-    return colorize(T, vmin, vmax, palette), (vmin, vmax)
 
 
 def sync_display(scene, material, vmin: float, vmax: float) -> tuple[float, float]:
@@ -416,12 +408,16 @@ def sync_display(scene, material, vmin: float, vmax: float) -> tuple[float, floa
 
 
 def add_thermal_object(job, sources, collection, scene, exr: str, palette: str = "iron",
-                       reverse: bool = False, packed: bool = True) -> bpy.types.Object:
+                       reverse: bool = False) -> bpy.types.Object:
     """The textured object of a job (addon.pipeline.JobResult) in ``collection``: the atlas
     mesh "<source> thermal" with a palette material on the shown temperatures, the sources
     hidden, the scene's Display settings taking the palette and the job's range (unless the
-    range is locked). ``packed``: the temperatures packed into the .blend (a self-contained
-    model.blend), else the material reads ``exr`` itself. Both front ends build it so."""
+    range is locked), the view transform set to Standard (use_thermal_view), temperatures
+    shown in °C on a scene's first thermal object (properties.prefer_celsius). The shown
+    temperatures are packed into the .blend (a self-contained file: it opens anywhere, and
+    Cycles renders them; Cycles reading temperature.exr itself would take its first
+    channels, not Y). ``exr`` is kept as the material's record of its file. Both front ends
+    build it so."""
     name = (sources[0].name if sources else "mesh") + " thermal"
     obj = build_thermal_object(job.texturing.atlas, name, collection)
     if sources:
@@ -429,15 +425,14 @@ def add_thermal_object(job, sources, collection, scene, exr: str, palette: str =
     for o in sources:
         o.hide_set(True)
         o.hide_render = True
-    rgb = colorize(job.shown, job.vmin, job.vmax, palette, reverse)
-    color = color_image(f"{name} colour", rgb)
-    temperature = float_image(f"{name} temperature", job.shown) if packed else \
-        load_exr_image(exr)
-    mat = thermal_material(temperature, job.vmin, job.vmax, palette=palette, base_color=color)
+    temperature = float_image(f"{name} temperature", job.shown)
+    mat = thermal_material(temperature, job.vmin, job.vmax, palette=palette, reverse=reverse)
     mat["thermal3d_exr"] = exr
     obj.data.materials.append(mat)
     s = scene.thermal3d_display
     s["palette"] = list(PALETTES).index(palette_name(palette))
     s["reverse"] = bool(reverse)
     sync_display(scene, mat, job.vmin, job.vmax)
+    use_thermal_view(scene)
+    prefer_celsius(scene)
     return obj

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..operators.display_scene import thermal_materials
+from ..operators.display_scene import THERMAL_VIEW, thermal_materials
 from .units import prop_temperature
 
 
@@ -52,6 +52,16 @@ class THERMAL3D_PT_display(bpy.types.Panel):
         if not thermal_materials():
             layout.label(text="No thermal texture yet: project the images first.",
                          icon="INFO")
+            return
+        view = context.scene.view_settings
+        if view.view_transform != THERMAL_VIEW or view.look != "None":
+            box = layout.box()
+            box.label(text=f"View transform '{view.view_transform}' alters the palette's "
+                           "colours", icon="ERROR")
+            box.operator("thermal3d.use_thermal_view", icon="COLOR")
+        elif context.scene.get("thermal3d_view_was"):
+            layout.label(text=f"View transform set to Standard for thermal display (was "
+                              f"{context.scene['thermal3d_view_was']})", icon="INFO")
 
 
 classes = (THERMAL3D_PT_display,)

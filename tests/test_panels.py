@@ -56,11 +56,13 @@ def test_display_settings_drive_the_material_live(blank, tmp_path):
     assert rng.inputs["From Min"].default_value == 12.5
     assert rng.inputs["From Max"].default_value == 27.25
     s.reverse = True
-    ramp = mat.node_tree.nodes["Palette"].color_ramp
-    first = np.array(ramp.elements[0].color[:3])
-    top = palette_lut("iron", 9)[-1] / 255.0  # reversed: the hot end comes first
-    lin = np.where(top <= 0.04045, top / 12.92, ((top + 0.055) / 1.055) ** 2.4)
-    np.testing.assert_allclose(first, lin, atol=1e-5)
+    lut_img = mat.node_tree.nodes["Palette"].image
+    px = np.empty(256 * 4, np.float32)
+    lut_img.pixels.foreach_get(px)
+    # reversed: the hot end comes first; the image holds the 256 sRGB bytes of the palette
+    assert np.array_equal(np.round(px.reshape(256, 4)[:, :3] * 255).astype(np.uint8),
+                          palette_lut("iron", 256, reverse=True))
+    assert lut_img.packed_file is not None  # saved with the .blend
     # a locked range survives a new texture
     s.lock = True
     mat2 = ts.thermal_material(img, 0.0, 5.0)
@@ -70,7 +72,7 @@ def test_display_settings_drive_the_material_live(blank, tmp_path):
     panel = FakePanel()
     bpy.types.THERMAL3D_PT_display.draw(panel, bpy.context)
     props = [e[2] for e in panel.layout.log if e[0] == "prop"]
-    assert {"palette", "reverse", "range_min", "range_max", "lock"} <= set(props)
+    assert {"palette", "reverse", "range_min_K", "range_max_K", "lock"} <= set(props)
 
 
 def test_viewport_colorbar_spec_and_background_guard(blank):
@@ -111,7 +113,7 @@ def test_all_panels_draw_and_expose_their_settings(blank):
         cls.draw(p, bpy.context)
         seen[name] = p.layout.log
     rad = {e[2] for e in seen["THERMAL3D_PT_radiometry"] if e[0] == "prop"}
-    assert {"model", "emissivity", "reflected_C", "image_emissivity", "view_angle"} <= rad
+    assert {"model", "emissivity", "reflected_K", "image_emissivity", "view_angle"} <= rad
     ops = {e[1] for e in seen["THERMAL3D_PT_radiometry"] if e[0] == "operator"}
     assert {"thermal3d.correction_apply", "thermal3d.correction_revert"} <= ops
     assert any(e[0] == "template_list" for e in seen["THERMAL3D_PT_inspect"])

@@ -198,18 +198,24 @@ def test_panels_and_dialogs_draw_through_the_chooser(blank):
         assert {"emissivity", "humidity", "seed", "name", "source"} <= drawn
 
 
-def test_prefer_celsius_only_replaces_the_adaptive_metric_unit(blank, ext):
+def test_prefer_celsius_sets_up_a_scene_once(blank, ext):
+    """A scene's first thermal set-up shows °C where the metric scene shows kelvin (Blender's
+    default, or adaptive); a unit the user chooses afterwards stays."""
     bpy = blank
     props = _module(ext, "operators.properties")
-    u = bpy.context.scene.unit_settings
+    scene = bpy.context.scene
+    u = scene.unit_settings
     for system, unit, changed, after in (("METRIC", "ADAPTIVE", True, "CELSIUS"),
-                                         ("METRIC", "KELVIN", False, "KELVIN"),
+                                         ("METRIC", "KELVIN", True, "CELSIUS"),
                                          ("METRIC", "CELSIUS", False, "CELSIUS"),
                                          ("IMPERIAL", "ADAPTIVE", False, "ADAPTIVE"),
-                                         ("IMPERIAL", "FAHRENHEIT", False, "FAHRENHEIT")):
-        _set_units(bpy.context.scene, system, unit)
-        assert props.prefer_celsius(bpy.context.scene) is changed, (system, unit)
+                                         ("IMPERIAL", "FAHRENHEIT", False, "FAHRENHEIT"),
+                                         ("NONE", "ADAPTIVE", False, "ADAPTIVE")):
+        if "thermal3d_units" in scene:
+            del scene["thermal3d_units"]
+        _set_units(scene, system, unit)
+        assert props.prefer_celsius(scene) is changed, (system, unit)
         assert (u.system, u.temperature_unit) == (system, after)
-    u.system = "NONE"
-    u.temperature_unit = "ADAPTIVE"
-    assert props.prefer_celsius(bpy.context.scene) is False and u.temperature_unit == "ADAPTIVE"
+    # once set up, the user's later choice is kept
+    _set_units(scene, "METRIC", "KELVIN")
+    assert props.prefer_celsius(scene) is False and u.temperature_unit == "KELVIN"
