@@ -24,11 +24,21 @@ the extension's package ``__init__`` exposes it) and calls its hooks:
 * ``gather_gltf_extensions_hook(gltf, export_settings)``: after flattening, where indices of
   the base-colour texture and of the material are known.
 
-The hook only acts while ``export_thermal_glb`` runs (a pending export of this module copy);
-any other glTF export, by the user or another add-on, is left alone. When the package is not
-an enabled add-on (the batch script running from a checkout), it is listed in the add-on
-preferences for the duration of the export only, so the exporter finds the hook.
-The exporter logs and swallows hook exceptions, so the written file is checked afterwards.
+Two ways in, one deliverable:
+
+* ``export_thermal_glb`` (the batch, *Export Thermal glTF*, the viewer): a pending export of
+  this module copy; it exports a copy of the object with an unlit material on the palette
+  texture and checks the written file afterwards (the exporter logs and swallows hook
+  exceptions). When the package is not an enabled add-on (the batch script running from a
+  checkout), it is listed in the add-on preferences for the duration of the export only, so
+  the exporter finds the hook.
+* Blender's own *File > Export > glTF 2.0* of a scene holding thermal objects: no pending
+  export; ``gather_material_hook`` rewrites each Thermal 3D material the exporter gathered
+  (whatever it made of the node tree: an emissive texture baked from the temperature image)
+  into what ``export_thermal_glb`` writes: KHR_materials_unlit on the palette texture of the
+  material's current palette and range, the temperature data texture and the metadata
+  (``asset.extras.thermal3d`` for the first thermal material, inline in the material's
+  ``extras.thermal3d.metadata`` for further ones). Other materials are left alone.
 """
 
 from __future__ import annotations
@@ -76,10 +86,12 @@ def _io_modules(obj):
 
 
 class glTF2ExportUserExtension:  # noqa: N801 - the name Blender's glTF exporter looks up
-    """Export hook of Thermal 3D (no-op unless export_thermal_glb is running)."""
+    """Export hook of Thermal 3D: the pending export_thermal_glb, or each Thermal 3D material
+    of any other glTF export (the exporter makes one instance per export)."""
 
     def __init__(self):
         self.pending = _PENDING
+        self.own = 0  # Thermal 3D materials rewritten in this export (no pending export)
 
     def _job(self):
         return self.pending if self.pending is not None else _PENDING
@@ -89,25 +101,7 @@ class glTF2ExportUserExtension:  # noqa: N801 - the name Blender's glTF exporter
         if job is None:
             return
         try:
-            io, BinaryData = _io_modules(asset)
-            sampler = io.Sampler(extensions=None, extras=None, mag_filter=_NEAREST,
-                                 min_filter=_NEAREST, name="thermal3d nearest",
-                                 wrap_s=_CLAMP, wrap_t=_CLAMP)
-            data_img = io.Image(buffer_view=BinaryData(job.data_png), extensions=None,
-                                extras=None, mime_type="image/png",
-                                name="thermal3d temperature", uri=None)
-            data_tex = io.Texture(extensions=None, extras=None, name="thermal3d temperature",
-                                  sampler=sampler, source=data_img)
-            meta = job.meta
-            meta["temperature"]["texture"] = data_tex
-            meta["temperature"]["image"] = data_img
-            if meta.get("legend") is not None and job.legend_png:
-                meta["legend"]["image"] = io.Image(
-                    buffer_view=BinaryData(job.legend_png), extensions=None, extras=None,
-                    mime_type="image/png", name="thermal3d legend", uri=None)
-            extras = asset.extras if isinstance(asset.extras, dict) else {}
-            extras[gltf_data.EXTRAS_KEY] = meta
-            asset.extras = extras
+            _attach_metadata(asset, job, asset)
             job.asset_done = True
         except Exception as e:  # the exporter would swallow it: keep it for the caller
             job.errors.append(f"gather_asset_hook: {type(e).__name__}: {e}")
@@ -115,7 +109,16 @@ class glTF2ExportUserExtension:  # noqa: N801 - the name Blender's glTF exporter
 
     def gather_material_hook(self, gltf2_material, blender_material, export_settings):
         job = self._job()
-        if job is None or getattr(blender_material, "name", None) != job.material_name:
+        if job is None:
+            if blender_material is not None and "thermal3d_palette" in blender_material:
+                try:
+                    self._rewrite(gltf2_material, blender_material)
+                except Exception as e:
+                    print(f"Thermal 3D: the glTF material of '{blender_material.name}' "
+                          f"keeps no temperatures: {type(e).__name__}: {e}")
+                    raise
+            return
+        if getattr(blender_material, "name", None) != job.material_name:
             return
         extras = gltf2_material.extras if isinstance(gltf2_material.extras, dict) else {}
         extras[gltf_data.EXTRAS_KEY] = {
@@ -125,23 +128,103 @@ class glTF2ExportUserExtension:  # noqa: N801 - the name Blender's glTF exporter
         gltf2_material.extras = extras
         job.material_done = True
 
+    def _rewrite(self, gltf2_material, blender_material):
+        """Blender's own export of a Thermal 3D material -> the deliverable's material."""
+        from . import thermal_scene
+
+        img = blender_material.node_tree.nodes["Temperature"].image
+        job, rgb = prepare_export(blender_material, thermal_scene.image_temperatures(img))
+        io, BinaryData = _io_modules(gltf2_material)
+        ext = importlib.import_module(type(gltf2_material).__module__.rsplit(".", 1)[0]
+                                      + ".gltf2_io_extensions")
+        _attach_metadata(None, job, gltf2_material)
+        colour = io.Image(buffer_view=BinaryData(encode_png(rgb)), extensions=None,
+                          extras=None, mime_type="image/png", name=f"{img.name} colour",
+                          uri=None)
+        sampler = io.Sampler(extensions=None, extras=None, mag_filter=None, min_filter=None,
+                             name=None, wrap_s=_CLAMP, wrap_t=_CLAMP)
+        texture = io.Texture(extensions=None, extras=None, name=None, sampler=sampler,
+                             source=colour)
+        gltf2_material.pbr_metallic_roughness = io.MaterialPBRMetallicRoughness(
+            base_color_factor=None, metallic_factor=0.0, roughness_factor=0.9,
+            metallic_roughness_texture=None, extensions=None, extras=None,
+            base_color_texture=io.TextureInfo(extensions=None, extras=None, index=texture,
+                                              tex_coord=0))
+        gltf2_material.extensions = {"KHR_materials_unlit": ext.Extension(
+            "KHR_materials_unlit", {}, required=False)}
+        gltf2_material.emissive_factor = gltf2_material.emissive_texture = None
+        gltf2_material.normal_texture = gltf2_material.occlusion_texture = None
+        gltf2_material.alpha_mode = gltf2_material.alpha_cutoff = None
+        extras = gltf2_material.extras if isinstance(gltf2_material.extras, dict) else {}
+        # the whole metadata rides with the material, whose traversal (after this hook)
+        # makes its images buffer views; the asset was traversed before any material, so the
+        # first thermal material's metadata moves to asset.extras in the last hook
+        extras[gltf_data.EXTRAS_KEY] = {
+            "temperatureTexture": job.meta["temperature"]["texture"], "metadata": job.meta}
+        gltf2_material.extras = extras
+        self.own += 1
+
     def gather_gltf_extensions_hook(self, gltf, export_settings):
         job = self._job()
-        if job is None:
+        if job is None and not self.own:
             return
         try:
-            meta = gltf.asset.extras[gltf_data.EXTRAS_KEY]
+            top = (gltf.asset.extras or {}).get(gltf_data.EXTRAS_KEY) \
+                if isinstance(gltf.asset.extras, dict) else None
             for i, mat in enumerate(gltf.materials or []):
-                if isinstance(mat.extras, dict) and gltf_data.EXTRAS_KEY in mat.extras:
-                    meta["material"] = i
-                    pbr = mat.pbr_metallic_roughness
-                    tex = getattr(pbr, "base_color_texture", None) if pbr else None
-                    if tex is not None and isinstance(tex.index, int):
-                        meta["display"]["baseColorTexture"] = tex.index
-            job.final_done = True
+                mine = mat.extras.get(gltf_data.EXTRAS_KEY) if isinstance(mat.extras, dict) \
+                    else None
+                if not isinstance(mine, dict):
+                    continue
+                meta = mine["metadata"] if isinstance(mine.get("metadata"), dict) else top
+                if meta is None:
+                    continue
+                if top is None:  # Blender's own export: the first thermal material's metadata
+                    top = meta
+                    extras = gltf.asset.extras if isinstance(gltf.asset.extras, dict) else {}
+                    extras[gltf_data.EXTRAS_KEY] = meta
+                    gltf.asset.extras = extras
+                    mine["metadata"] = "asset.extras." + gltf_data.EXTRAS_KEY
+                meta["material"] = i
+                pbr = mat.pbr_metallic_roughness
+                tex = getattr(pbr, "base_color_texture", None) if pbr else None
+                if tex is not None and isinstance(tex.index, int):
+                    meta["display"]["baseColorTexture"] = tex.index
+            if job is not None:
+                job.final_done = True
         except Exception as e:
-            job.errors.append(f"gather_gltf_extensions_hook: {type(e).__name__}: {e}")
+            if job is not None:
+                job.errors.append(f"gather_gltf_extensions_hook: {type(e).__name__}: {e}")
             raise
+
+
+def _attach_metadata(asset, job, owner) -> None:
+    """Turn the job's PNGs into exporter images and textures inside its metadata (the
+    exporter makes them buffer views when it traverses what holds them), and place the
+    metadata in ``asset.extras`` (when an asset is given). ``owner``: any exporter object,
+    to find the exporter's classes."""
+    if job.meta["temperature"]["image"] is not None:
+        return
+    io, BinaryData = _io_modules(owner)
+    sampler = io.Sampler(extensions=None, extras=None, mag_filter=_NEAREST,
+                         min_filter=_NEAREST, name="thermal3d nearest",
+                         wrap_s=_CLAMP, wrap_t=_CLAMP)
+    data_img = io.Image(buffer_view=BinaryData(job.data_png), extensions=None,
+                        extras=None, mime_type="image/png",
+                        name="thermal3d temperature", uri=None)
+    data_tex = io.Texture(extensions=None, extras=None, name="thermal3d temperature",
+                          sampler=sampler, source=data_img)
+    meta = job.meta
+    meta["temperature"]["texture"] = data_tex
+    meta["temperature"]["image"] = data_img
+    if meta.get("legend") is not None and job.legend_png:
+        meta["legend"]["image"] = io.Image(
+            buffer_view=BinaryData(job.legend_png), extensions=None, extras=None,
+            mime_type="image/png", name="thermal3d legend", uri=None)
+    if asset is not None:
+        extras = asset.extras if isinstance(asset.extras, dict) else {}
+        extras[gltf_data.EXTRAS_KEY] = meta
+        asset.extras = extras
 
 
 # --------------------------------------------------------------------------- export
@@ -222,27 +305,19 @@ def _ensure_hook_visible(prefs):
     return entry
 
 
-def export_thermal_glb(obj, path: str, *, temperatures=None, palette: str | None = None,
-                       reverse: bool | None = None, vrange=None, legend_size=(120, 600),
-                       survey_date: str | None = None, extra: dict | None = None) -> dict:
-    """Write ``obj`` (a thermal texture object) as GLB at ``path`` (replacing it: callers
-    check for existing outputs) and return the metadata as written (``asset.extras.thermal3d``
-    with the glTF indices filled in).
-
-    Defaults come from the object's Thermal 3D material: temperatures = its temperature image
-    (the corrected one after *Apply Correction*), palette / reverse / range = its display
+def prepare_export(mat, T, *, palette: str | None = None, reverse: bool | None = None,
+                   vrange=None, legend_size=(120, 600), survey_date: str | None = None,
+                   extra: dict | None = None):
+    """(_Export, rgb (H, W, 3) uint8 palette texture) of a Thermal 3D material and its
+    temperatures T (°C, rows top-down): the metadata, data texture and legend both export
+    paths write. Defaults from the material: palette / reverse / range = its display
     settings (``thermal3d_palette``, ``thermal3d_reverse``, ``thermal3d_range``); fusion,
-    parameters, correction and survey images from the header of its temperature.exr.
-    """
+    parameters, correction and survey images from the header of its temperature.exr."""
     import bpy
 
     from ..addon.display.colorbar import legend_image
     from ..addon.display.palettes import colorize, percentile_range
-    from . import thermal_scene
 
-    global _PENDING
-    mat = _thermal_material(obj)
-    T = thermal_scene.texture_of(obj) if temperatures is None else temperatures
     palette = palette or str(mat.get("thermal3d_palette", "iron"))
     reverse = bool(mat.get("thermal3d_reverse", False)) if reverse is None else bool(reverse)
     if vrange is None:
@@ -276,9 +351,28 @@ def export_thermal_glb(obj, path: str, *, temperatures=None, palette: str | None
         exr=os.path.basename(exr) if exr else None, extra=extra)
     job = _Export(meta, gltf_data.data_texture_png(T),
                   encode_png(legend) if legend is not None else None, "")
+    return job, colorize(T, lo, hi, palette, reverse)
 
-    colour = thermal_scene.color_image("thermal3d colour",
-                                       colorize(T, lo, hi, palette, reverse))
+
+def export_thermal_glb(obj, path: str, *, temperatures=None, palette: str | None = None,
+                       reverse: bool | None = None, vrange=None, legend_size=(120, 600),
+                       survey_date: str | None = None, extra: dict | None = None) -> dict:
+    """Write ``obj`` (a thermal texture object) as GLB at ``path`` (replacing it: callers
+    check for existing outputs) and return the metadata as written (``asset.extras.thermal3d``
+    with the glTF indices filled in). Temperatures default to the object's material's
+    temperature image (the corrected one after *Apply Correction*); the other defaults as
+    prepare_export.
+    """
+    import bpy
+
+    from . import thermal_scene
+
+    global _PENDING
+    mat = _thermal_material(obj)
+    T = thermal_scene.texture_of(obj) if temperatures is None else temperatures
+    job, rgb = prepare_export(mat, T, palette=palette, reverse=reverse, vrange=vrange,
+                              legend_size=legend_size, survey_date=survey_date, extra=extra)
+    colour = thermal_scene.color_image("thermal3d colour", rgb)
     tmp_mat = _unlit_material("Thermal 3D (glTF)", colour)
     job.material_name = tmp_mat.name
     dup = obj.copy()

@@ -132,3 +132,82 @@ def test_file_export_offers_the_thermal_deliverables(thermal, tmp_path):
         bpy.ops.thermal3d.export_glb(filepath=str(glb))
     assert glb.read_bytes() == before
     assert bpy.ops.thermal3d.export_glb(filepath=str(glb), overwrite=True) == {"FINISHED"}
+
+
+def _glb_parts(data: bytes):
+    """(gltf, metadata, thermal material, base-colour RGB, legend RGBA) of a GLB."""
+    from addon.formats.gltf import glb_image_bytes, glb_metadata, parse_glb
+    from addon.formats.png import decode_png
+
+    gltf, blob = parse_glb(data)
+    meta = glb_metadata(gltf)
+    mat = gltf["materials"][meta["material"]]
+    tex = mat["pbrMetallicRoughness"]["baseColorTexture"]["index"]
+    assert tex == meta["display"]["baseColorTexture"]
+    colour = decode_png(glb_image_bytes(gltf, blob, gltf["textures"][tex]["source"]))
+    legend = decode_png(glb_image_bytes(gltf, blob, meta["legend"]["image"]))
+    return gltf, meta, mat, colour[..., :3], legend
+
+
+def _without_indices(meta):
+    out = json.loads(json.dumps(meta))
+    out.pop("material")
+    out["temperature"].pop("texture"), out["temperature"].pop("image")
+    out["legend"].pop("image"), out["display"].pop("baseColorTexture")
+    return out
+
+
+def test_blender_own_gltf_export_is_the_deliverable(thermal, tmp_path):
+    """File > Export > glTF 2.0 (Blender's own exporter, its defaults) on the thermal object
+    writes what Export Thermal glTF writes: the palette texture of the current display range
+    and palette (unlit), the temperature data texture, the legend and asset.extras."""
+    import importlib
+
+    from addon.display.palettes import colorize
+
+    bpy, obj = thermal
+    s = bpy.context.scene.thermal3d_display
+    lo, hi = s.range_min + 1.0, s.range_max - 2.0   # the display changed after projecting
+    s.range_min, s.range_max, s.palette = lo, hi, "rainbow"
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o == obj)
+    bpy.context.view_layer.objects.active = obj
+    ours, own = tmp_path / "thermal.glb", tmp_path / "own.glb"
+    assert bpy.ops.thermal3d.export_glb(filepath=str(ours)) == {"FINISHED"}
+    assert bpy.ops.export_scene.gltf(filepath=str(own), export_format="GLB",
+                                     use_selection=True) == {"FINISHED"}
+    g1, m1, mat1, c1, l1 = _glb_parts(ours.read_bytes())
+    g2, m2, mat2, c2, l2 = _glb_parts(own.read_bytes())
+    assert _without_indices(m2) == _without_indices(m1)
+    assert np.allclose(m2["display"]["range_degC"], [lo, hi])
+    assert m2["display"]["palette"] == "rainbow"
+    ts = importlib.import_module("bl_ext.user_default.thermal3d.operators.thermal_scene")
+    T = ts.texture_of(obj)
+    assert np.array_equal(c2, colorize(T, lo, hi, "rainbow")) and np.array_equal(c2, c1)
+    assert np.array_equal(l2, l1)
+    T1, _ = read_glb_temperatures(ours.read_bytes())
+    T2, _ = read_glb_temperatures(own.read_bytes())
+    assert np.array_equal(np.isnan(T1), np.isnan(T2)) and np.array_equal(
+        T1[np.isfinite(T1)], T2[np.isfinite(T2)])
+    for g, mat in ((g1, mat1), (g2, mat2)):
+        assert "KHR_materials_unlit" in mat["extensions"] and "emissiveTexture" not in mat
+        assert "KHR_materials_unlit" in g["extensionsUsed"]
+        assert mat["extras"]["thermal3d"]["metadata"] == "asset.extras.thermal3d"
+    # no stray baked image: the palette, the data texture and the legend
+    assert len(g2["images"]) == len(g1["images"]) == 3
+    # other materials are left alone
+    plain = bpy.data.materials.new("plain")
+    cube = bpy.data.objects.new("cube", bpy.data.meshes.new("cube"))
+    bpy.context.scene.collection.objects.link(cube)
+    cube.data.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])
+    cube.data.materials.append(plain)
+    for o in bpy.context.view_layer.objects:
+        o.select_set(o == cube)
+    other = tmp_path / "other.glb"
+    assert bpy.ops.export_scene.gltf(filepath=str(other), export_format="GLB",
+                                     use_selection=True) == {"FINISHED"}
+    from addon.formats.gltf import parse_glb
+
+    g3, _ = parse_glb(other.read_bytes())
+    assert "thermal3d" not in (g3["asset"].get("extras") or {})
+    assert "extensions" not in g3["materials"][0]

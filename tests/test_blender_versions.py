@@ -1,14 +1,15 @@
 """The built zip in the oldest and the newest supported Blender, installed and used as a user
 would: bpy 4.2 LTS (Python 3.11, numpy 1.26.4) and bpy 5.3 (Python 3.13, numpy 2.x).
 
-Each runs in its own environment (scripts/setup_blender_tests.sh: .venv-blender-4.2,
-.venv-blender-5.3) holding nothing but bpy and numpy, so every other import must come from
-the wheels the extension bundles for that Python. In a fresh profile (BLENDER_USER_RESOURCES)
+Each runs in its own environment (scripts/setup_blender_tests.sh: .venv-blender-4.2, .venv-
+blender-5.3) holding nothing but bpy and numpy, so every other import must come from the
+wheels the extension bundles for that Python. In a fresh profile (BLENDER_USER_RESOURCES)
 the child installs the zip with package_install_files, imports the demo survey and its mesh,
 projects it with the operator, changes the display (palette, range) and exports the web
-viewer's GLB with Blender's glTF exporter. The texture must equal the main environment's
-(the batch on the demo, bpy 5.0.1 here) within 0.001 °C at every texel, and the GLB must
-hold those temperatures (within its encoding's error) and the display chosen.
+viewer's GLB with Blender's glTF exporter, and the object through File > Export > glTF 2.0.
+The texture must equal the main environment's (the batch on the demo, bpy 5.0.1 here) within
+0.001 °C at every texel, and the GLB must hold those temperatures (within its encoding's
+error) and the display chosen.
 """
 
 from __future__ import annotations
@@ -67,6 +68,10 @@ out["display"] = [s.palette, s.range_min, s.range_max]
 bpy.context.view_layer.objects.active = obj
 out["viewer"] = sorted(bpy.ops.thermal3d.export_viewer(
     filepath=os.path.join(job, "viewer.html"), glb=True))
+for o in bpy.context.view_layer.objects:
+    o.select_set(o == obj)
+out["own_gltf"] = sorted(bpy.ops.export_scene.gltf(         # File > Export > glTF 2.0
+    filepath=os.path.join(job, "own.glb"), export_format="GLB", use_selection=True))
 bpy.ops.preferences.addon_disable(module="bl_ext.user_default.thermal3d")     # unregisters
 out["disabled"] = "bl_ext.user_default.thermal3d" not in bpy.context.preferences.addons
 print("RESULT=" + json.dumps(out), flush=True)
@@ -134,6 +139,7 @@ def test_zip_installs_and_works_in_blender(version, extension_zip, reference, tm
     for name, (_ver, path) in out["modules"].items():
         assert str(user) in path, (name, path)
     assert out["import"] == out["mesh"] == out["project"] == out["viewer"] == ["FINISHED"]
+    assert out["own_gltf"] == ["FINISHED"]
     assert out["display"] == ["rainbow", 10.0, 20.0]
     assert out["disabled"]
 
@@ -151,3 +157,7 @@ def test_zip_installs_and_works_in_blender(version, extension_zip, reference, tm
     assert np.array_equal(np.isfinite(D), known)
     assert np.abs(D[known] - T[known]).max() <= MAX_ERROR
     assert (job / "viewer.html").stat().st_size > (job / "viewer.glb").stat().st_size
+    # Blender's own glTF export of the thermal object: the same temperatures and display
+    O, own = read_glb_temperatures((job / "own.glb").read_bytes())
+    assert np.array_equal(np.isfinite(O), known) and np.array_equal(O[known], D[known])
+    assert own["display"] == meta["display"] and own["legend"] == meta["legend"]
