@@ -7,7 +7,8 @@ Every case is also held to what a reader of a hostile file must not do: take mem
 proportion to the file's real size (a header that claims 2**40 elements), write anything
 (the input's folder and the working directory are as they were; no file opened for writing,
 renamed, removed, made), or read anything outside the input's folder (Python's own imports
-aside)."""
+aside). What C code allocates or opens (pycolmap, OpenCV, expat) is not seen: the checks the
+readers make before handing a file to it are what is tested there."""
 
 from __future__ import annotations
 
@@ -501,6 +502,8 @@ def test_hostile_files_are_refused_within_the_bounds(colmap_models, tmp_path, ki
     here = os.getcwd()
     os.chdir(cwd)
     try:
+        with pytest.raises(SurveyError):    # once unwatched: what it imports is not counted
+            reader(str(work), str(work / name))
         assert _check_case(reader, str(work), str(work / name), str(cwd), kind) is False
     finally:
         os.chdir(here)
