@@ -15,6 +15,11 @@ import numpy as np
 
 from .errors import SurveyError
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None
+
 #: the refusal's default hint (the batch's wording; Blender's operators pass their own)
 OVERWRITE_HINT = "Choose another output folder or pass --overwrite."
 
@@ -64,21 +69,32 @@ SET_NAMES = ("model.blend", "temperature.exr", "model.glb", "report.json", "colo
 class StagedOutputs:
     """A job's outputs as one set: written into a staging folder beside ``out`` (same file
     system) and moved in by :meth:`commit` when all are complete, so that a job killed at any
-    moment leaves no truncated file under a final name and no mix of two runs.
+    moment leaves ``out`` with the last complete set or the new one, whole: no truncated file
+    under a final name and no mix of two runs.
 
-    Commit: a new ``out`` is the staging folder renamed. An existing ``out`` that holds
-    nothing but a previous set (SET_NAMES) is exchanged with the staging folder in one
-    atomic step where the system has one (Linux renameat2, macOS renamex_np), else by two
-    renames; then the old set is deleted. An ``out`` with other files of the user's keeps
-    them: the new files replace the old ones one by one (each atomically) and the old set's
-    files the new set lacks are removed."""
+    Commit: a new ``out`` is the staging folder renamed. An existing ``out`` is exchanged with
+    the staging folder in one atomic step where the system has one (Linux renameat2, macOS
+    renamex_np), the user's own files in it (anything not in SET_NAMES, hidden ones and
+    folders too) first hard-linked into the staging folder so that they stay; then the old set
+    is deleted. Where that cannot be done (no exchange, or no hard links on that file system):
+    an ``out`` with nothing of the user's is replaced by two renames, one with the user's files
+    is updated file by file (each atomically; a kill between two leaves a mix).
+
+    A killed job leaves its staging folder (hidden: ``.<out>.staging-*``) beside ``out``; the
+    next StagedOutputs of the same ``out`` removes those no live job holds (a lock on the
+    folder, released when its process ends; not on Windows, where they stay)."""
 
     def __init__(self, out: str):
         self.out = os.path.abspath(out)
         parent = os.path.dirname(self.out)
         os.makedirs(parent, exist_ok=True)
-        self.path = tempfile.mkdtemp(prefix=f".{os.path.basename(self.out)}.staging-",
-                                     dir=parent)
+        prefix = f".{os.path.basename(self.out)}.staging-"
+        _remove_stale(parent, prefix, self.out)
+        for _ in range(100):
+            self.path = tempfile.mkdtemp(prefix=prefix, dir=parent)
+            self._lock = _lock(self.path)
+            if self._lock is not False:         # ours (or no locks here)
+                break                           # else another job's cleanup took it: again
 
     def final(self, value):
         """``value`` with every staged path in it (strings, nested in dicts and lists)
@@ -94,16 +110,38 @@ class StagedOutputs:
         return value
 
     def commit(self) -> None:
+        try:
+            self._commit()
+        finally:
+            self._release()
+
+    def _commit(self) -> None:
         if not os.path.exists(self.out):
             os.rename(self.path, self.out)
             return
-        present = [e for e in os.listdir(self.out) if not e.startswith(".")]
-        if all(e in SET_NAMES for e in present):
-            if not _exchange(self.path, self.out):
-                old = self.path + ".old"
-                os.rename(self.out, old)
-                os.rename(self.path, self.out)
-                self.path = old
+        present = os.listdir(self.out)
+        keep = [e for e in present if e not in SET_NAMES]
+        if _link_into(self.out, keep, self.path):
+            try:
+                shutil.copymode(self.out, self.path)    # the folder keeps its permissions
+            except OSError:
+                pass
+            if _exchange(self.path, self.out):
+                for name in os.listdir(self.path):      # what the user added meanwhile
+                    if name not in SET_NAMES and name not in keep:
+                        try:
+                            os.rename(os.path.join(self.path, name),
+                                      os.path.join(self.out, name))
+                        except OSError:
+                            pass
+                shutil.rmtree(self.path, ignore_errors=True)    # the old set
+                return
+            _unlink_all(self.path, keep)
+        if not keep:
+            old = self.path + ".old"
+            os.rename(self.out, old)
+            os.rename(self.path, self.out)
+            self.path = old
             shutil.rmtree(self.path, ignore_errors=True)
             return
         new = os.listdir(self.path)
@@ -117,6 +155,96 @@ class StagedOutputs:
     def discard(self) -> None:
         """The staging folder and what it holds are removed; ``out`` is untouched."""
         shutil.rmtree(self.path, ignore_errors=True)
+        self._release()
+
+    def _release(self) -> None:
+        if _held(self._lock):
+            os.close(self._lock)
+        self._lock = None
+
+
+def _lock(path: str):
+    """A descriptor of folder ``path`` holding an exclusive lock on it; False where another
+    process holds it or ``path`` is gone or replaced; None where there are no such locks
+    (Windows, some network file systems)."""
+    if fcntl is None:
+        return None
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return False
+    except OSError:
+        os.close(fd)
+        return None
+    try:
+        if os.path.samestat(os.fstat(fd), os.stat(path)):
+            return fd
+    except OSError:
+        pass
+    os.close(fd)
+    return False
+
+
+def _held(lock) -> bool:
+    """Whether ``lock`` (what _lock returned) is a descriptor holding the lock."""
+    return type(lock) is int
+
+
+def _remove_stale(parent: str, prefix: str, out: str) -> None:
+    """The staging folders of ``out`` left by jobs that were killed (those whose lock can be
+    had) are removed; the old set a two-rename commit moved aside stays while ``out`` does
+    not exist (it is the last complete set)."""
+    try:
+        names = [n for n in os.listdir(parent) if n.startswith(prefix)]
+    except OSError:
+        return
+    for name in names:
+        path = os.path.join(parent, name)
+        if name.endswith(".old") and not os.path.exists(out):
+            continue
+        fd = _lock(path)
+        if not _held(fd):
+            continue
+        try:
+            shutil.rmtree(path, ignore_errors=True)
+        finally:
+            os.close(fd)
+
+
+def _link_into(src: str, names, dst: str) -> bool:
+    """Hard links in ``dst`` to ``names`` of ``src`` (folders as folders of links, symbolic
+    links as they are); False, with none of them left in ``dst``, where that fails."""
+    made = []
+    try:
+        for name in names:
+            s, d = os.path.join(src, name), os.path.join(dst, name)
+            if os.path.lexists(d):
+                return False
+            made.append(name)
+            if os.path.isdir(s) and not os.path.islink(s):
+                shutil.copytree(s, d, symlinks=True, copy_function=os.link)
+            else:
+                os.link(s, d, follow_symlinks=False)
+        made = []
+        return True
+    except (OSError, NotImplementedError):
+        return False
+    finally:
+        _unlink_all(dst, made)
+
+
+def _unlink_all(folder: str, names) -> None:
+    for name in names:
+        p = os.path.join(folder, name)
+        if os.path.isdir(p) and not os.path.islink(p):
+            shutil.rmtree(p, ignore_errors=True)
+        elif os.path.lexists(p):
+            os.remove(p)
 
 
 def _exchange(a: str, b: str) -> bool:
