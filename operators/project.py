@@ -357,8 +357,18 @@ classes = (THERMAL3D_OT_project, THERMAL3D_OT_project_modal)
 _register, _unregister = bpy.utils.register_classes_factory(classes)
 
 
+@bpy.app.handlers.persistent
+def _exr_paths_relative(*args):
+    """Before a .blend is saved: the projections' temperature.exr recorded relative to it."""
+    path = next((a for a in args if isinstance(a, str) and a), "")
+    if path and bpy.context.preferences.filepaths.use_relative_paths:
+        thermal_scene.relative_exr_paths(path)
+
+
 def register():
     _register()
+    if _exr_paths_relative not in bpy.app.handlers.save_pre:
+        bpy.app.handlers.save_pre.append(_exr_paths_relative)
     if not bpy.app.background:      # an interactive session: compile while the user works
         kernel_preparation(start=True)
 
@@ -367,4 +377,6 @@ def unregister():
     for job in _PROJECTING + _PREPARATION:
         job.cancel()
     kernels.stop_children()
+    if _exr_paths_relative in bpy.app.handlers.save_pre:
+        bpy.app.handlers.save_pre.remove(_exr_paths_relative)
     _unregister()

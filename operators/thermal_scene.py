@@ -192,11 +192,33 @@ def exr_path(mat) -> str:
     from ..addon.errors import SurveyError
 
     stored = mat.get("thermal3d_exr", "") if mat is not None else ""
-    path = bpy.path.abspath(stored) if stored else ""
+    path = os.path.normpath(bpy.path.abspath(stored)) if stored else ""
     if not path or not os.path.isfile(path):
         raise SurveyError("the projection's temperature.exr is not found.", path or None,
                           hint=MOVED_HINT)
     return path
+
+
+def relative_exr_paths(blend_path: str) -> int:
+    """Record each thermal material's temperature.exr relative to the .blend about to be
+    saved at ``blend_path`` ("//../out/temperature.exr"), as Blender records its own file
+    paths, so a folder copied or moved with its .blend finds its files; a path on another
+    drive stays absolute. Returns how many changed."""
+    base = os.path.dirname(os.path.abspath(blend_path))
+    changed = 0
+    for mat in bpy.data.materials:
+        stored = mat.get("thermal3d_exr")
+        if not stored:
+            continue
+        try:
+            rel = os.path.relpath(bpy.path.abspath(stored), base)
+        except ValueError:          # another drive (Windows)
+            continue
+        new = "//" + rel.replace(os.sep, "/")
+        if new != stored:
+            mat["thermal3d_exr"] = new
+            changed += 1
+    return changed
 
 
 def texture_of(obj) -> np.ndarray:

@@ -462,24 +462,39 @@ def test_range_modes_legend_and_mask_preview(blank, small_survey, tmp_path):
     assert json.loads(prev["thermal3d_mask"])["kept"] > 0
 
 
-def test_an_unpacked_texture_whose_file_is_gone_is_named(blank, small_survey, tmp_path):
-    """Project Thermal Images reads its EXR from the output folder (not packed): with that
-    folder gone, the operators say which file is missing instead of an IndexError."""
+def test_a_saved_blend_travels_with_its_output_folder(blank, small_survey, tmp_path):
+    """Project Thermal Images packs the temperatures and, on save, records temperature.exr
+    relative to the .blend: copied elsewhere with its output folder, the .blend reads the
+    copy; without the folder, what needs the EXR (the correction's view angles) names the
+    missing file, and the rest works from the packed temperatures."""
+    import importlib
     import shutil
 
     bpy = blank
+    ts = importlib.import_module("bl_ext.user_default.thermal3d.operators.thermal_scene")
     mesh, survey = import_survey(bpy, small_survey)
-    out = tmp_path / "out"
+    a = tmp_path / "a"
     bpy.ops.thermal3d.project(survey=survey, image_dir=small_survey["colmap_celsius"],
-                              output_dir=str(out))
-    blend = tmp_path / "scene.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
-    shutil.rmtree(out)
-    bpy.ops.wm.open_mainfile(filepath=str(blend))
+                              output_dir=str(a / "out"))
+    (a / "blends").mkdir()
+    bpy.ops.wm.save_as_mainfile(filepath=str(a / "blends" / "scene.blend"))
+    mat = next(m for m in bpy.data.materials if "thermal3d_exr" in m)
+    assert mat["thermal3d_exr"] == "//../out/temperature.exr"
+    shutil.copytree(a, tmp_path / "b")
+    shutil.rmtree(a)
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "b" / "blends" / "scene.blend"))
+    mat = next(m for m in bpy.data.materials if "thermal3d_exr" in m)
+    assert ts.exr_path(mat) == str(tmp_path / "b" / "out" / "temperature.exr")
     thermal = next(o for o in bpy.data.objects if o.name.endswith(" thermal"))
     bpy.context.view_layer.objects.active = thermal
-    with pytest.raises(RuntimeError, match="not in this .blend and their file is not found"):
+    bpy.context.scene.thermal3d_radiometry.view_angle = True   # reads the EXR's angles
+    assert bpy.ops.thermal3d.correction_apply() == {"FINISHED"}
+    assert bpy.ops.thermal3d.correction_revert() == {"FINISHED"}
+    shutil.rmtree(tmp_path / "b" / "out")
+    with pytest.raises(RuntimeError, match="temperature.exr is not found"):
         bpy.ops.thermal3d.correction_apply()
-    with pytest.raises(RuntimeError, match="not in this .blend and their file is not found"):
-        bpy.ops.thermal3d.roi_add(source="GROW", low=10.0, high=20.0,
-                                  seed=tuple(thermal.data.vertices[0].co))
+    T = ts.texture_of(thermal)                     # packed: still there
+    assert np.isfinite(T).mean() > 0.3
+    assert bpy.ops.thermal3d.set_range(mode="PERCENTILE") == {"FINISHED"}
+    s = bpy.context.scene.thermal3d_display
+    assert s.range_min == pytest.approx(np.nanpercentile(T, 2), abs=0.01)

@@ -1,8 +1,8 @@
 """The built zip in the oldest and the newest supported Blender, installed and used as a user
 would: bpy 4.2 LTS (Python 3.11, numpy 1.26.4) and bpy 5.3 (Python 3.13, numpy 2.x).
 
-Each runs in its own environment (scripts/setup_blender_tests.sh: .venv-blender-4.2, .venv-
-blender-5.3) holding nothing but bpy and numpy, so every other import must come from the
+Each runs in its own environment (scripts/setup_blender_tests.sh: .venv-blender-4.2,
+.venv-blender-5.3) holding nothing but bpy and numpy, so every other import must come from the
 wheels the extension bundles for that Python. In a fresh profile (BLENDER_USER_RESOURCES)
 the child installs the zip with package_install_files, imports the demo survey and its mesh,
 projects it with the operator, changes the display (palette, range) and exports the web
