@@ -16,7 +16,7 @@ from ..addon.errors import SurveyError
 from ..addon.inspection import roi
 from ..addon.texturing.atlas import rasterize
 from . import thermal_scene
-from .properties import kelvin_companion
+from .properties import kelvin_companion, prop_temperature
 
 _thermal_object = thermal_scene.active_thermal_object
 
@@ -87,9 +87,6 @@ class THERMAL3D_OT_roi_add(bpy.types.Operator):
         return _thermal_object(context) is not None
 
     def draw(self, context):
-        # imported here, not at the top: the panels package imports the operator modules
-        from ..panels.units import prop_temperature
-
         layout = self.layout
         layout.use_property_split = True
         for p in ("source", "material", "vertex_group", "low", "high", "seed", "name", "above",

@@ -26,12 +26,12 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from ..addon import background, pipeline
 from ..addon.errors import SurveyError
 from ..addon.images.masks import MaskSpec
-from ..addon.outputs import check_new
+from ..addon.outputs import SET_NAMES, StagedOutputs, check_new
 from ..addon.texturing import warmup as kernels
 from ..addon.texturing.job import TexturingOptions
 from ..addon.texturing.projection import ProjectionParams
 from . import survey_scene, thermal_scene
-from .properties import kelvin_companion
+from .properties import kelvin_companion, prop_temperature
 
 OVERWRITE_HINT = "Tick Overwrite or choose another output folder."
 
@@ -146,20 +146,38 @@ class _ProjectSettings:
         self._options = pipeline.JobOptions(texturing=opts, display=pipeline.Display(
             palette=display.palette, reverse=display.reverse))
         self._options.check(LABELS)         # every value in its range before any work
-        os.makedirs(out, exist_ok=True)
         self._exr = os.path.join(out, "temperature.exr")
-        self._report = os.path.join(out, "report.json")
-        for p in (self._exr, self._report):
-            check_new(p, self.overwrite, hint=OVERWRITE_HINT, folder=False)
+        # the job's files replace a last run's set as a whole (the batch's too): none of it
+        # without Overwrite
+        for name in SET_NAMES:
+            check_new(os.path.join(out, name), self.overwrite, hint=OVERWRITE_HINT,
+                      folder=False)
         # names, not references: the scene may change (undo, deletions) while a job runs
         self._source_name = context.active_object.name
         self._coll_name = coll.name
+        # written into a staging folder beside the output, moved in whole by _finish
+        self._stage = StagedOutputs(out)
         self._steps = pipeline.job_steps(network, V, F, image_dir, self._options,
-                                         exr_path=self._exr, overwrite=self.overwrite)
+                                         exr_path=os.path.join(self._stage.path,
+                                                               "temperature.exr"),
+                                         overwrite=False)
+
+    def _discard(self) -> None:
+        """A job that did not finish leaves nothing: its staging folder goes."""
+        stage = getattr(self, "_stage", None)
+        if stage is not None:
+            stage.discard()
+            self._stage = None
 
     def _finish(self, context, job):
-        pipeline.write_report(self._report, pipeline.report(
-            job, self._options, {"outputs": {"exr": self._exr}}), overwrite=True)
+        """The report beside the EXR, the set moved into the output folder, the object."""
+        stage, self._stage = self._stage, None
+        try:
+            pipeline.write_report(os.path.join(stage.path, "report.json"), pipeline.report(
+                job, self._options, {"outputs": {"exr": self._exr}}), overwrite=False)
+            stage.commit()
+        finally:
+            stage.discard()                 # (nothing left there after a commit)
         result = job.texturing
         source = bpy.data.objects.get(self._source_name)
         coll = bpy.data.collections.get(self._coll_name)
@@ -190,6 +208,8 @@ class _ProjectSettings:
         except SurveyError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
+        finally:
+            self._discard()
 
     def draw(self, context):
         layout = self.layout
@@ -201,9 +221,6 @@ class _ProjectSettings:
             layout.prop(self, "offset")
         layout.prop(self, "use_valid_range")
         if self.use_valid_range:
-            # imported here, not at the top: the panels package imports the operator modules
-            from ..panels.units import prop_temperature
-
             prop_temperature(layout, context, self, "valid_min")
             prop_temperature(layout, context, self, "valid_max")
         for p in ("texture_size", "texel_size", "blend", "max_angle", "max_views",
@@ -250,6 +267,7 @@ class THERMAL3D_OT_project_modal(bpy.types.Operator, _ProjectSettings):
         try:
             self._prepare(context)
         except SurveyError as e:
+            self._discard()
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         self._job = background.BackgroundJob(self._steps, name="thermal3d-projection",
@@ -274,6 +292,7 @@ class THERMAL3D_OT_project_modal(bpy.types.Operator, _ProjectSettings):
         its next step boundary and writes nothing after it."""
         self._job.cancel()
         self._end(context)
+        self._discard()
 
     def modal(self, context, event):
         job = self._job
@@ -294,7 +313,10 @@ class THERMAL3D_OT_project_modal(bpy.types.Operator, _ProjectSettings):
             except SurveyError as e:
                 self.report({"ERROR"}, str(e))
                 return {"CANCELLED"}
+            finally:
+                self._discard()
             return {"FINISHED"}
+        self._discard()
         self.report({"WARNING"} if state == background.CANCELLED else {"ERROR"}, text)
         return {"CANCELLED"}
 

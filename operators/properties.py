@@ -7,7 +7,7 @@ Temperatures are stored in °C (the .blend files and all the code read them so).
 temperature X also has a companion X_K (for a name ending in _C: reflected_C → reflected_K)
 with unit='TEMPERATURE': its value is in kelvin, Blender shows it in the scene's temperature
 unit, and setting it sets the °C property (whose update then runs). The panels draw the
-companion where the scene has a unit system (panels.units). Temperature differences (a
+companion where the scene has a unit system (temperature_prop). Temperature differences (a
 standard deviation) are in K = °C and have no companion: Blender would add 273.15 to them.
 """
 
@@ -61,6 +61,24 @@ def kelvin_companion(celsius: str, name: str, description: str, *, min=None, max
     return FloatProperty(name=name.replace(" (°C)", "").replace(" °C", ""),
                          description=description.replace(" (°C)", "") + UNIT_NOTE,
                          unit="TEMPERATURE", precision=precision, get=get, set=set, **limits)
+
+
+def temperature_prop(scene, data, prop: str) -> str:
+    """The property of `data` to draw for `prop`: its kelvin companion (shown in the scene's
+    temperature unit) when the scene has a unit system and `data` has one, else `prop` with
+    its °C label (without units Blender would show the companion's raw kelvin; also for a
+    property that is no temperature, so any property may be passed)."""
+    if scene.unit_settings.system != "NONE":
+        companion = kelvin_name(prop)
+        if hasattr(data, companion):
+            return companion
+    return prop
+
+
+def prop_temperature(layout, context, data, prop: str, **kw) -> None:
+    """layout.prop() of `prop`, or of its companion (temperature_prop): for the panels and
+    the operators' own draw()."""
+    layout.prop(data, temperature_prop(context.scene, data, prop), **kw)
 
 
 def prefer_celsius(scene) -> bool:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import bpy
 
 from ..operators.display_scene import THERMAL_VIEW, thermal_materials
-from .units import prop_temperature
+from ..operators.properties import prop_temperature
 
 
 class THERMAL3D_PT_display(bpy.types.Panel):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .units import prop_temperature
+from ..operators.properties import prop_temperature
 
 
 class THERMAL3D_UL_emissivity(bpy.types.UIList):

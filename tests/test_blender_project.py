@@ -131,6 +131,42 @@ def test_settings_outside_their_range_are_refused_before_any_work(blank, small_s
     assert not out.exists()
 
 
+def test_projection_outputs_are_one_set(blank, small_survey, tmp_path):
+    """Project Thermal Images writes its set (temperature.exr, report.json) into a staging
+    folder and moves it in whole: a job that fails late leaves the folder as it was, with no
+    staging folder beside it; a last run's set (the batch's model.glb included) is refused
+    without Overwrite and replaced whole with it; the user's own files stay."""
+    import shutil
+
+    bpy = blank
+    mesh, survey = import_survey(bpy, small_survey)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    (out / "model.glb").write_bytes(b"last run")
+    with pytest.raises(RuntimeError, match="already exists"):
+        bpy.ops.thermal3d.project(survey=survey, image_dir=small_survey["colmap_celsius"],
+                                  output_dir=str(out))
+    # a job that fails after reading images: one TIFF cut short
+    bad = tmp_path / "bad"
+    shutil.copytree(small_survey["colmap_celsius"], bad)
+    last = sorted(p for p in bad.iterdir() if p.suffix.lower() in (".tif", ".tiff"))[-1]
+    last.write_bytes(last.read_bytes()[:len(last.read_bytes()) // 2])
+    with pytest.raises(RuntimeError, match=last.name):
+        bpy.ops.thermal3d.project(survey=survey, image_dir=str(bad), output_dir=str(out),
+                                  overwrite=True)
+    assert sorted(p.name for p in out.iterdir()) == ["model.glb", "notes.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad", "out"]
+    assert bpy.ops.thermal3d.project(survey=survey, image_dir=small_survey["colmap_celsius"],
+                                     output_dir=str(out), overwrite=True) == {"FINISHED"}
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "report.json",
+                                                     "temperature.exr"]
+    assert (out / "notes.txt").read_text() == "mine"
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["outputs"]["exr"] == str(out / "temperature.exr")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad", "out"]
+
+
 def test_interactive_projection_runs_on_a_worker_thread(blank, ext, small_survey, tmp_path):
     """What the interactive operator does, step by step, from the installed extension: the
     kernels' preparation job (started at enable in an interactive session), a projection

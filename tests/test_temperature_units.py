@@ -141,7 +141,7 @@ def test_operator_companions_read_and_write_the_celsius_keywords(blank):
 
 def test_chooser_draws_the_companion_where_the_scene_has_units(blank, ext):
     bpy = blank
-    units = _module(ext, "panels.units")
+    units = _module(ext, "operators.properties")
     sc = bpy.context.scene
     s, rs = sc.thermal3d_display, sc.thermal3d_radiometry
     for system, unit in UNITS:
