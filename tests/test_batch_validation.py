@@ -203,7 +203,9 @@ def test_batch_validation_input_errors(survey, points, tmp_path):
 def test_batch_validation_on_the_real_dunr_survey(tmp_path):
     """Thermitage DUNR as published: Metashape XML, the coordinates file and the T_obs file
     (P4_rubber, P5_rubber) on a facade plane fitted to P1-P6, textured from the 45 TIFFs
-    with the user scale of tests/test_dunr.py (the TIFFs' own scale is undocumented)."""
+    as they come (no scale: the WIRIS rule). The markers' image temperatures agree with the
+    ones the survey's authors read (T_2D 2.0 / 1.9 °C) within the rule's ±1 K and the
+    sequence's drift."""
 
     from addon.cameras.control import read_control
     from addon.cameras.metashape import read_metashape
@@ -221,16 +223,18 @@ def test_batch_validation_on_the_real_dunr_survey(tmp_path):
     out = tmp_path / "out"
     r = batch("--cameras", xml, "--control", geom, "--observations",
               dunr("DUNR-RadiomControl.csv"), "--images",
-              dunr("tir"), "--scale", "0.01", "--offset", "-36",
-              "--texel-size", "0.05", "--max-control-distance", "0.25", "--mesh", mesh,
+              dunr("tir"), "--texel-size", "0.05", "--max-control-distance", "0.25", "--mesh", mesh,
               "--out", out)
     assert r.returncode == 0, r.stderr[-3000:]
     rep = json.loads((out / "report.json").read_text())
     val = rep["validation"]
     pts = {p["id"]: p for p in val["points"]}
-    for k in ("P4", "P5"):
+    for k, published in (("P4", 2.0), ("P5", 1.9)):
         assert pts[k]["status"] == "ok" and pts[k]["n_views"] >= 5, pts[k]
-        assert -20 < pts[k]["T_2D"] < 30 and abs(pts[k]["dT_3D_2D"]) < 1.0, pts[k]
+        # the rule's level (±1 K) and the camera's drift over the sequence (4.6 K at P4 in
+        # 4.5 minutes; see --harmonise) both separate one image's reading from the authors'
+        assert abs(pts[k]["T_2D"] - published) < 2.5 and abs(pts[k]["dT_3D_2D"]) < 1.0, pts[k]
+    assert all(e["units"] == "workswell-wiris" for e in rep["images"].values())
     assert val["statistics"]["T_2D vs T_obs"]["n"] == 2
     assert rep["markers"]["count"] == 60          # the XML's marker residuals stay
     assert (out / "validation.html").exists()

@@ -1,10 +1,10 @@
 """The real Thermitage DUNR survey (tests/helpers/env.py says where it is looked for): a facade
-plane fitted to the control points, textured from the 45 Workswell TIFFs with a user-given
-linear scale.
+plane fitted to the control points, textured from the 45 Workswell TIFFs, as they come (the
+WIRIS rule, °C = raw * 0.025 - 100) and with a user-given linear scale, which overrides it.
 
-The TIFFs' scale is undocumented, so the scale here (°C = raw * 0.01 - 36) is the user's
-choice; what is checked is the geometry and the pipeline on real data: coverage of the
-facade, every image read with the user's interpretation, a finite temperature range.
+What is checked is the geometry and the pipeline on real data: coverage of the facade, every
+image read with the rule (recorded per image) or the user's interpretation, a plausible
+night-time temperature range.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from helpers.env import dunr
 from helpers.meshes import facade_plane
 
 
-def test_facade_textured_from_the_45_radiometric_tiffs():
+def _facade():
     net = read_metashape(dunr("DUNR-ImgCoords-TIR.xml"))
     cp = read_control(dunr("DUNR-GeomControl.csv"))
     P = np.array([v["xyz"] for k, v in cp.items() if k.startswith("P")])
@@ -26,6 +26,28 @@ def test_facade_textured_from_the_45_radiometric_tiffs():
     cams = np.mean([v.center for v in net.views], axis=0)
     if (cams - P.mean(0)) @ n < 0:  # face the cameras
         F = F[:, ::-1]
+    return net, V, F, w, h
+
+
+def test_facade_textured_from_the_tiffs_as_they_come():
+    """No scale given: the WIRIS rule, recorded per image with its evidence."""
+    net, V, F, w, h = _facade()
+    res = run(net, V, F, dunr("tir"), TexturingOptions(texel_size=0.03))
+    assert len(res.view_keys) == 45
+    for e in res.report["images"].values():
+        assert e["units"] == "workswell-wiris" and e["units_source"] == "camera rule"
+        assert e["units_rule"]["formula"] == "°C = raw × 0.025 − 100"
+        assert e["units_rule"]["uncertainty_K"] == 1.0
+    cov = res.report["coverage"]
+    assert cov["fraction"] > 0.8, cov
+    # a red-brick facade on an October night (the fitted plane runs past the walls: sky
+    # pixels at -25 °C fall on it too)
+    assert -30 < cov["temperature_min_C"] < 0 < cov["temperature_max_C"] < 15, cov
+    assert -8 < np.nanmedian(res.channels["T"]) < 5
+
+
+def test_facade_textured_from_the_45_radiometric_tiffs():
+    net, V, F, w, h = _facade()
     res = run(net, V, F, dunr("tir"),
               TexturingOptions(scale=0.01, offset=-36.0, texel_size=0.03))
     cov = res.report["coverage"]

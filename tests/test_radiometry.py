@@ -441,20 +441,37 @@ def _dunr_files():
     return files
 
 
-def test_dunr_workswell_asks_for_scale():
-    """The WIRIS counts (uint16, ~3000-4400) have no documented scale: never guessed."""
+def test_dunr_workswell_wiris_rule():
+    """The WIRIS counts (uint16, ~3000-4400, no scale tag) are read with the WIRIS rule,
+    °C = raw * 0.025 - 100, recorded with its evidence and confidence."""
     f = _dunr_files()[0]
     with tifffile.TiffFile(f) as t:
         page = t.pages[0]
         assert page.dtype == np.uint16 and page.shape == (512, 640)
         assert page.tags["Make"].value == "Workswell"
         assert 42112 not in page.tags and 700 not in page.tags
+    img = read_radiometric(f, expected_size=(640, 512))
+    it = img.interpretation
+    assert (it.units, it.source, it.scale, it.offset) == ("workswell-wiris", "camera rule",
+                                                          0.025, -100.0)
+    np.testing.assert_allclose(img.celsius, tifffile.imread(f) * 0.025 - 100.0, atol=1e-4)
+    assert it.rule["uncertainty_K"] == 1.0 and "rms 0.35 K" in it.rule["evidence"]
+    assert it.rule["file_firmware"] == "1.6.51"
+    assert it.rule["confidence"] == "as fitted for this firmware"
+    assert "WIRIS Pro" in it.detail and "±1 K" in it.detail
+    # another firmware: still the rule, with a word of caution
+    raw = tifffile.imread(f)
+    other = detect_units(raw, {271: "Workswell", 272: "WIRIS Pro", 305: "2.0.1"}, f)
+    assert other.units == "workswell-wiris" and "another firmware" in other.rule["confidence"]
+    # a WIRIS file whose counts the rule makes implausible: the user's scale is asked for
     with pytest.raises(SurveyError) as e:
-        read_radiometric(f, expected_size=(640, 512))
-    msg = str(e.value)
-    assert e.value.path == f and os.path.basename(f) in msg
-    assert "cannot tell the temperature units" in msg and "Workswell" in msg
-    assert "--units" in msg and "--scale" in msg and "--offset" in msg
+        detect_units(raw * 0 + 60000, {271: "Workswell", 272: "WIRIS Pro"}, f)
+    assert "does not fit the workswell-wiris rule" in str(e.value) and "--scale" in str(e.value)
+    # the user's scale still overrides
+    assert read_radiometric(f, scale=0.01, offset=-37.0).interpretation.source == "user"
+    # other makers' uint16 files are not touched by the rule
+    with pytest.raises(SurveyError, match="cannot tell the temperature units"):
+        detect_units(raw, {271: "Acme", 272: "IR-1"}, f)
 
 
 def test_dunr_with_user_scale_reads():
@@ -468,13 +485,17 @@ def test_dunr_with_user_scale_reads():
         np.testing.assert_allclose(img.celsius, raw * 0.01 - 37.0, atol=1e-4)
 
 
-def test_dunr_all_files_ask():
+def test_dunr_all_files_read_by_the_wiris_rule():
+    """Every DUNR image gives night-time facade and sky temperatures with the rule: sky
+    -25..-18 °C, facade around 0 °C (docs/radiometry.md#workswell-wiris-tiffs)."""
     for f in _dunr_files():
         raw = tifffile.imread(f)
         assert raw.dtype == np.uint16 and 2900 <= raw.min() and raw.max() <= 4500
-        with pytest.raises(SurveyError) as e:
-            detect_units(raw, {271: "Workswell", 272: "WIRIS Pro"}, f)
-        assert e.value.path == f
+        it = detect_units(raw, {271: "Workswell", 272: "WIRIS Pro"}, f)
+        T = it.to_celsius(raw)
+        assert it.units == "workswell-wiris"
+        assert -30 < T.min() and T.max() < 15
+        assert -8 < np.median(T) < 5
 
 
 def _numpy_celsius(raw, scale, offset, nodata, lo, hi, use):

@@ -75,6 +75,7 @@ COLOUR_EXTS = (".jpg", ".jpeg", ".png", ".bmp", ".gif", ".webp")
 TAG_IMAGE_DESCRIPTION = 270
 TAG_MAKE = 271
 TAG_MODEL = 272
+TAG_SOFTWARE = 305
 TAG_PHOTOMETRIC = 262
 TAG_SAMPLES_PER_PIXEL = 277
 TAG_BITS_PER_SAMPLE = 258
@@ -111,14 +112,59 @@ WORKSWELL_NOTE = ("Workswell WIRIS radiometric TIFFs do not document their count
 
 
 @dataclass(frozen=True)
+class CameraRule:
+    """A counts-to-°C rule for a camera whose files carry no scale, offset or units tag,
+    with where it comes from and how sure it is (docs/radiometry.md#workswell-wiris-tiffs)."""
+
+    name: str           # the Interpretation's units
+    make: str           # lower-case substring of the TIFF Make tag
+    model: str          # lower-case substring of the TIFF Model tag
+    scale: float        # K (= °C) per count
+    offset: float       # °C at count 0
+    evidence: str       # where the rule comes from
+    uncertainty_K: float  # how far off the absolute level may be
+    caveat: str         # what is not known
+    firmware: str       # the firmware (TIFF Software tag) the evidence is for
+
+    def as_dict(self, software: str = "") -> dict:
+        """The rule as report.json records it per image."""
+        same = not software or software == self.firmware
+        return {"name": self.name, "formula": linear_text(self.scale, self.offset),
+                "scale_K_per_count": self.scale, "offset_C": self.offset,
+                "evidence": self.evidence, "uncertainty_K": self.uncertainty_K,
+                "caveat": self.caveat, "evidence_firmware": self.firmware,
+                "file_firmware": software or None,
+                "confidence": "as fitted for this firmware" if same else
+                "fitted for another firmware: check against a spot reading"}
+
+
+#: Camera rules, tried after GDAL metadata and FLIR TlinearGain and before the value range.
+CAMERA_RULES = (
+    CameraRule(
+        name="workswell-wiris", make="workswell", model="wiris", scale=0.025, offset=-100.0,
+        evidence="fitted to 120 readings (7.9-83.3 °C) on 40 on-camera screenshots of the same "
+                 "Workswell WIRIS Pro (serial 1017-WWP-190408) against its TIFF counts: slope "
+                 "0.02474 K/count, offset -98.8 °C, rms 0.35 K; with the slope fixed at 0.025 "
+                 "the offset is -100.03 °C (rms 0.38 K); 0.01 or 0.04 K/count leave about 9 K "
+                 "rms",
+        uncertainty_K=1.0,
+        caveat="whether the camera's emissivity setting is already applied is not known",
+        firmware="1.6.51"),
+)
+#: Temperatures a camera rule must give (1st-99th percentile, °C) to be taken.
+RULE_PLAUSIBLE_C = (-70.0, 700.0)
+
+
+@dataclass(frozen=True)
 class Interpretation:
     """How raw pixel values become temperatures: ``degC = raw * scale + offset``."""
 
-    units: str  # a UNITS key, or "linear" (scale/offset from the user or GDAL metadata)
+    units: str  # a UNITS key, a CameraRule name, or "linear" (user or GDAL scale/offset)
     scale: float
     offset: float
-    source: str  # "metadata", "value range", "user"
+    source: str  # "metadata", "camera rule", "value range", "user"
     detail: str  # one human sentence
+    rule: dict | None = None  # CameraRule.as_dict() when a camera rule was used
 
     def to_celsius(self, raw: np.ndarray) -> np.ndarray:
         """float64 temperatures of ``raw``."""
@@ -127,6 +173,7 @@ class Interpretation:
     def describe(self) -> str:
         """e.g. 'centikelvin (0.01 K), from the value range: uint16 values ... .'"""
         what = (f"{self.units} ({UNIT_LABELS[self.units]})" if self.units in UNIT_LABELS
+                else f"{self.units}, {linear_text(self.scale, self.offset)}" if self.rule
                 else f"linear, {linear_text(self.scale, self.offset)}")
         return f"{what}, from the {self.source}: {self.detail}."
 
@@ -457,13 +504,43 @@ def _by_range(values: np.ndarray, dtype: np.dtype, path, tags: dict, scaled: str
                       f"{rng} (1st-99th percentile); {reason}.", path, hint=UNITS_HINT)
 
 
+def _camera_rule(values: np.ndarray, dtype, tags: dict, path) -> Interpretation | None:
+    """The CameraRule for a uint16 image of a camera that has one (Make/Model tags), None
+    for other files; SurveyError when the rule gives implausible temperatures (another
+    encoding from that maker: then the user's scale is needed)."""
+    make = _text(_tag(tags, TAG_MAKE)).strip()
+    model = _text(_tag(tags, TAG_MODEL)).strip()
+    rule = next((r for r in CAMERA_RULES if r.make in make.lower()
+                 and r.model in model.lower()), None)
+    if rule is None or dtype != np.uint16 or values.size == 0:
+        return None
+    lo, hi = (float(v) for v in np.percentile(values, [1, 99]))
+    t_lo, t_hi = lo * rule.scale + rule.offset, hi * rule.scale + rule.offset
+    if not (RULE_PLAUSIBLE_C[0] <= t_lo and t_hi <= RULE_PLAUSIBLE_C[1]):
+        raise SurveyError(
+            f"this {make} {model} image does not fit the {rule.name} rule "
+            f"({linear_text(rule.scale, rule.offset)}): its counts "
+            f"{_range_text(lo, hi, True)} would be {t_lo:.1f} to {t_hi:.1f} °C.", path,
+            hint=WORKSWELL_NOTE + " " + UNITS_HINT)
+    software = _text(_tag(tags, TAG_SOFTWARE)).strip()
+    record = rule.as_dict(software)
+    detail = (f"{make} {model} (firmware {software or 'not recorded'}), fitted to the "
+              f"camera's own readings (level ±{rule.uncertainty_K:g} K, "
+              f"{record['confidence']}; report.json units_rule): uint16 counts "
+              f"{_range_text(lo, hi, True)} give "
+              f"{_celsius_text(rule.scale, rule.offset, lo, hi)}")
+    return Interpretation(rule.name, rule.scale, rule.offset, "camera rule", detail,
+                          rule=record)
+
+
 def detect_units(raw: np.ndarray, tiff_tags: dict, path) -> Interpretation:
     """How to turn ``raw`` (a single-band raster) into °C, from its TIFF tags and values.
 
     ``tiff_tags`` maps TIFF tag codes (or tifffile tag names) to values; see :func:`page_tags`.
     Order: colour pictures are refused; GDAL metadata (scale/offset/units); FLIR TlinearGain;
-    the data type and value range; otherwise a SurveyError asking for --units or
-    --scale/--offset. The nodata value (tag 42113) and NaN/inf are ignored for the ranges.
+    a camera rule (CAMERA_RULES: Workswell WIRIS); the data type and value range; otherwise a
+    SurveyError asking for --units or --scale/--offset. The nodata value (tag 42113) and
+    NaN/inf are ignored for the ranges.
     """
     raw = np.asarray(raw)
     tags = tiff_tags or {}
@@ -532,6 +609,9 @@ def detect_units(raw: np.ndarray, tiff_tags: dict, path) -> Interpretation:
                        f"{_celsius_text(gain, -ZERO_C, float(lo), float(hi))}")
         return Interpretation(units, gain, -ZERO_C, "metadata", detail)
 
+    rule = _camera_rule(values, raw.dtype, tags, path)
+    if rule is not None:
+        return rule
     interp = _by_range(values, raw.dtype, path, tags)
     if tl is not None:
         interp = replace(interp, detail=interp.detail + f" (TlinearGain {tl[0]:g} ignored: "

@@ -402,7 +402,7 @@ def _read_images(job: _Job, t0: float):
         it = img.interpretation
         job.per_image[view.key] = {
             "file": path, "units": it.units, "scale": it.scale, "offset": it.offset,
-            "units_source": it.source, "units_detail": it.detail,
+            "units_source": it.source, "units_detail": it.detail, "units_rule": it.rule,
             "masked_pixels": dict(img.n_masked),
             "image_mask": None if opt.image_mask is None
             else {**opt.image_mask.as_dict(), "removed_pixels": int(n_cut)},
