@@ -1,15 +1,19 @@
-"""Writing outputs: a file the user has is never replaced unless they asked for it, and
-report values are made JSON-safe. No bpy."""
+"""Writing outputs: a file the user has is never replaced unless they asked for it, never a
+truncated file under a final name (atomic_file), and report values are made JSON-safe.
+No bpy."""
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import math
 import os
 import shutil
+import stat
 import sys
 import tempfile
+import uuid
 
 import numpy as np
 
@@ -37,6 +41,93 @@ def check_new(path, overwrite: bool = False, what: str = "the output",
         raise SurveyError("the folder of this file does not exist.", path,
                           hint="Create the folder first or choose another location.")
     return path
+
+
+@contextlib.contextmanager
+def atomic_file(path, mode: str = "wb", **open_kwargs):
+    """Write ``path`` as a whole or not at all: yields a file object (``open(..., mode,
+    **open_kwargs)``: "wb", or "w"/"wt" with encoding, newline, errors) on a hidden temporary
+    file in the same folder, ``.<name>.<random>.tmp`` (two writers never collide, a leftover
+    is visibly temporary); on a normal exit it is flushed, fsynced (best effort), closed and
+    moved onto ``path`` with os.replace, so that a process killed at any moment leaves the
+    old file or the new one, complete. On an exception the temporary file is removed, the old
+    file is untouched and the exception propagates.
+
+    The new file has the permissions of a plain ``open(path, "w")``: those of the file it
+    replaces, else 0o666 less the umask (not mkstemp's 0o600). A symbolic link at ``path``
+    is replaced, not written through. OSErrors of creating the temporary file or of the
+    move name ``path``, not the temporary file. The caller checks for an existing file
+    (check_new)."""
+    if set(mode) - set("wbt") or mode.count("w") != 1:
+        raise ValueError(f"atomic_file writes a new file: mode 'w', 'wt' or 'wb', not "
+                         f"{mode!r}")
+    path = os.fspath(path)
+    folder, name = os.path.split(os.path.abspath(path))
+    tmp = os.path.join(folder, f".{name}.{uuid.uuid4().hex[:12]}.tmp")
+    created = []
+
+    def create(name, _flags):           # ours, not open's: O_EXCL, 0o666 less the umask
+        fd = os.open(name, os.O_CREAT | os.O_EXCL | os.O_WRONLY | getattr(os, "O_BINARY", 0),
+                     0o666)
+        created.append(name)
+        return fd
+
+    try:
+        try:
+            f = open(tmp, mode, opener=create, **open_kwargs)  # f.name: the temporary path
+        except OSError as err:
+            if created:
+                raise
+            raise _naming(err, path) from None
+        with f:
+            yield f
+            f.flush()
+            with contextlib.suppress(OSError, AttributeError, ValueError):
+                os.fsync(f.fileno())
+        _keep_mode(path, tmp)
+        try:
+            os.replace(tmp, path)
+        except OSError as err:
+            raise _naming(err, path) from None
+    except BaseException:
+        if created:
+            with contextlib.suppress(OSError):
+                os.remove(tmp)
+        raise
+
+
+def _naming(err: OSError, path: str) -> OSError:
+    """``err`` (same type, errno and message) naming ``path``."""
+    try:
+        return type(err)(err.errno, err.strerror, path)
+    except Exception:   # pragma: no cover - an OSError subclass with other arguments
+        return err
+
+
+def _keep_mode(path: str, tmp: str) -> None:
+    """``tmp`` gets the permission bits of the regular file at ``path``, if there is one."""
+    try:
+        st = os.stat(path, follow_symlinks=False)
+        if stat.S_ISREG(st.st_mode):
+            os.chmod(tmp, stat.S_IMODE(st.st_mode))
+    except OSError:
+        pass
+
+
+def write_bytes_atomic(path, data: bytes) -> str:
+    """``data`` written to ``path`` through atomic_file; returns the path as a str."""
+    with atomic_file(path, "wb") as f:
+        f.write(data)
+    return os.fspath(path)
+
+
+def write_text_atomic(path, text: str, encoding: str = "utf-8", newline: str | None = "\n") \
+        -> str:
+    """``text`` written to ``path`` through atomic_file (``newline="\\n"``: the same bytes on
+    every system; None: os.linesep); returns the path as a str."""
+    with atomic_file(path, "w", encoding=encoding, newline=newline) as f:
+        f.write(text)
+    return os.fspath(path)
 
 
 def jsonable(obj):
