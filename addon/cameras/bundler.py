@@ -37,6 +37,7 @@ from ..errors import SurveyError
 from ..images.files import find_image
 from ..images.size import image_size as _read_image_size
 from ..inputs import read_text
+from ..outputs import write_text_atomic
 from .models import CameraModel, radial_model_from_bundler
 from .network import CameraNetwork, View, check_image_name, check_pose
 
@@ -503,7 +504,5 @@ def write_bundler(network: CameraNetwork, bundle_path, list_path) -> None:
         out.append(f"{p[0]!r} {p[1]!r} {p[2]!r}")
         out.append(f"{c[0]} {c[1]} {c[2]}")
         out.append("0")
-    with open(os.fspath(bundle_path), "w", encoding="utf-8", newline="\n") as fh:
-        fh.write("\n".join(out) + "\n")
-    with open(os.fspath(list_path), "w", encoding="utf-8", newline="\n") as fh:
-        fh.write("".join(n + "\n" for n in names))
+    write_text_atomic(bundle_path, "\n".join(out) + "\n")
+    write_text_atomic(list_path, "".join(n + "\n" for n in names))

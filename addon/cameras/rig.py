@@ -62,6 +62,7 @@ import numpy as np
 
 from ..errors import SurveyError
 from ..inputs import read_text
+from ..outputs import atomic_file
 from .models import CameraModel
 from .network import CameraNetwork, View, quat_to_matrix
 
@@ -268,11 +269,9 @@ def write_rig(path, offset: RigOffset, thermal_camera: CameraModel | None = None
                                   "height": int(thermal_camera.height),
                                   "params": [float(v) for v in thermal_camera.params]}
     path = os.fspath(path)
-    tmp = path + ".tmp"                 # never a truncated rig file under its name
-    with open(tmp, "w", encoding="utf-8") as f:
+    with atomic_file(path, "w", encoding="utf-8") as f:    # never a truncated rig file
         json.dump(data, f, indent=2)
         f.write("\n")
-    os.replace(tmp, path)
 
 
 # ------------------------------------------------------------------------------- pairing

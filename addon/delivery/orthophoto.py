@@ -40,7 +40,7 @@ from ..display.colorbar import legend_image, put_text, text_size
 from ..display.palettes import colorize, percentile_range
 from ..errors import SurveyError
 from ..formats.png import write_png
-from ..outputs import check_new
+from ..outputs import atomic_file, check_new
 from ..raycast import RayCaster
 from .pointcloud import corner_uv, sample_texture, texture_channels, uv_at
 
@@ -431,18 +431,19 @@ def write_ortho_tiff(path, ortho: Ortho, overwrite: bool = False,
         check_new(tfw, overwrite, "the file")
     res = 1.0 / (ortho.pixel_size * 100.0)
     try:
-        tifffile.imwrite(path, np.ascontiguousarray(ortho.T, np.float32),
-                         photometric="minisblack", compression="zlib", metadata=None,
-                         description=json.dumps(_meta(ortho), allow_nan=False),
-                         resolution=(res, res), resolutionunit="CENTIMETER",
-                         software="Thermal 3D", extratags=[(42113, "s", 0, "nan", True)])
+        with atomic_file(path) as f:
+            tifffile.imwrite(f, np.ascontiguousarray(ortho.T, np.float32),
+                             photometric="minisblack", compression="zlib", metadata=None,
+                             description=json.dumps(_meta(ortho), allow_nan=False),
+                             resolution=(res, res), resolutionunit="CENTIMETER",
+                             software="Thermal 3D", extratags=[(42113, "s", 0, "nan", True)])
     except OSError as e:
         raise SurveyError(f"cannot write the orthophoto: {e.strerror or e}.", path,
                           hint="Check that the folder is writable and has space.") from None
     if world_file:
         p = ortho.pixel_size
         s0, _, _, t1 = ortho.extent
-        with open(tfw, "w", encoding="ascii") as f:
+        with atomic_file(tfw, "w", encoding="ascii") as f:
             f.write("\n".join(repr(float(x)) for x in (p, 0.0, 0.0, -p, s0 + p / 2,
                                                          t1 - p / 2)) + "\n")
     return path

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import SurveyError
-from ..outputs import check_new
+from ..outputs import atomic_file, check_new
 
 __all__ = [
     "corner_uv", "uv_at", "sample_texture", "closest_points", "PointSamples",
@@ -525,7 +525,7 @@ def write_ply(path, xyz, fields: dict | None = None, binary: bool = True,
     head += [f"comment {c}" for c in comments]
     head += [f"element vertex {len(rec)}"] + [f"property {ct} {c}" for c in "xyz"]
     head += [f"property float {k}" for k in fields] + ["end_header"]
-    with open(path, "wb") as f:
+    with atomic_file(path) as f:
         f.write(("\n".join(head) + "\n").encode("ascii"))
         if binary:
             f.write(rec.tobytes())

@@ -26,7 +26,7 @@ import re
 from ..display.palettes import PALETTES, palette_lut
 from ..errors import SurveyError
 from ..formats import gltf as gltf_data
-from ..outputs import check_new
+from ..outputs import atomic_file, check_new
 
 HERE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "viewer")
 BUNDLE = os.path.join(HERE, "three-bundle.min.js")
@@ -108,18 +108,13 @@ def write_viewer(path: str | os.PathLike, glb_bytes: bytes, metadata: dict | Non
         html = viewer_html(glb_bytes, metadata, title)
     except ValueError as e:
         raise SurveyError(f"cannot make a viewer: {e}.", path) from None
-    tmp = path + ".tmp"
     try:
-        with open(tmp, "w", encoding="utf-8", newline="\n") as f:
+        with atomic_file(path, "w", encoding="utf-8", newline="\n") as f:
             f.write(html)
-        if not overwrite and os.path.exists(path):
-            raise SurveyError("the viewer file already exists.", path,
-                              hint="Choose another name, or allow overwriting.")
-        os.replace(tmp, path)
+            if not overwrite and os.path.exists(path):
+                raise SurveyError("the viewer file already exists.", path,
+                                  hint="Choose another name, or allow overwriting.")
     except OSError as e:
         raise SurveyError(f"cannot write the viewer: {e.strerror or e}.", path,
                           hint="Check that the folder exists and is writable.") from None
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return path

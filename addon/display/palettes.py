@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..errors import SurveyError
+from ..outputs import atomic_file
 
 NO_DATA_RGB = (128, 128, 128)
 
@@ -360,7 +361,7 @@ class RangeLock:
         return cls.from_dict(d)
 
     def save(self, path: str | os.PathLike) -> None:
-        with open(path, "w", encoding="utf-8") as f:
+        with atomic_file(path, "w", encoding="utf-8") as f:
             f.write(self.to_json() + "\n")
 
     @classmethod

@@ -11,6 +11,7 @@ import zlib
 import numpy as np
 
 from ..errors import SurveyError
+from ..outputs import write_bytes_atomic
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _COLOUR_TYPES = {1: 0, 2: 4, 3: 2, 4: 6}  # channels -> PNG colour type
@@ -27,16 +28,16 @@ def rgb_of_bgr(img: np.ndarray) -> np.ndarray:
 
 
 def write_png(path, img: np.ndarray, what: str = "the image") -> str:
-    """Write ``encode_png(img)`` (RGB(A) or grey pixels) to ``path``; the caller checks for
-    an existing file (addon.outputs.check_new)."""
+    """Write ``encode_png(img)`` (RGB(A) or grey pixels) to ``path``, atomically (a whole
+    file or none, addon.outputs.atomic_file); the caller checks for an existing file
+    (addon.outputs.check_new)."""
     path = os.fspath(path)
     try:
         data = encode_png(img)
     except ValueError as e:
         raise SurveyError(f"could not encode {what} as PNG ({e}).", path) from None
     try:
-        with open(path, "wb") as f:
-            f.write(data)
+        write_bytes_atomic(path, data)
     except OSError as e:
         raise SurveyError(f"cannot write {what}: {e.strerror or e}.", path,
                           hint="Check that the folder exists and is writable.") from None

@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import SurveyError
 from ..formats.png import rgb_of_bgr, write_png
 from ..geometry import face_areas
-from ..outputs import check_new, jsonable
+from ..outputs import atomic_file, check_new, jsonable
 from ..raycast import RayCaster
 
 __all__ = [
@@ -352,7 +352,7 @@ def write_regions_csv(path, stats_list, overwrite: bool = False) -> str:
     head = ["name", "n_texels", "area_m2", "area_seen_m2", "min_C", "max_C", "mean_C",
             "median_C", "std_C"] + [f"share_above_{x:g}" for x in above] \
         + [f"share_below_{x:g}" for x in below]
-    with open(path, "w", newline="", encoding="utf-8") as f:
+    with atomic_file(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(head)
         for s in stats_list:
@@ -375,7 +375,7 @@ def write_regions_json(path, stats_list, metadata: dict | None = None,
            "units": {"temperature": "°C", "area": "m²"},
            "regions": [s.as_dict() for s in stats_list],
            "delta_t": jsonable(list(deltas))}
-    with open(path, "w", encoding="utf-8") as f:
+    with atomic_file(path, "w", encoding="utf-8") as f:
         json.dump(doc, f, indent=2, ensure_ascii=False, allow_nan=False)
         f.write("\n")
     return path
@@ -556,7 +556,7 @@ def texture_lookup(atlas, surface, T):
 def write_profile_csv(path, profile, overwrite: bool = False) -> str:
     """Columns s_m, x, y, z, face, T_C (empty where the ray missed or T is unseen)."""
     path = check_new(path, overwrite, "the file")
-    with open(path, "w", newline="", encoding="utf-8") as f:
+    with atomic_file(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(["s_m", "x", "y", "z", "face", "T_C"])
         for s, p, fc, t in zip(profile["s"], profile["xyz"], profile["face"], profile["T"]):

@@ -13,13 +13,12 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 
 import numpy as np
 
 from ..errors import SurveyError
 from ..inputs import read_text
-from ..outputs import check_new
+from ..outputs import atomic_file, check_new
 from ..radiometry import emissivity as em
 from ..radiometry.materials import PRESETS, emissivity_of
 from . import roi
@@ -223,8 +222,6 @@ def compute_rois(spec: dict, atlas, surface, T, face_materials=None, path: str =
 
 def write_json(path: str, data: dict, overwrite: bool = False) -> str:
     check_new(path, overwrite, folder=False)
-    tmp = path + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
+    with atomic_file(path, "w", encoding="utf-8") as f:
         json.dump(data, f, indent=2, default=float)
-    os.replace(tmp, path)
     return path

@@ -58,7 +58,7 @@ from ..display.colorbar import format_label, nice_ticks, put_text, text_size, ti
 from ..errors import SurveyError
 from ..formats.png import encode_png, rgb_of_bgr
 from ..inputs import read_text
-from ..outputs import OVERWRITE_HINT, check_new, jsonable
+from ..outputs import OVERWRITE_HINT, check_new, jsonable, write_bytes_atomic
 from ..raycast import RayCaster
 
 __all__ = ["ValidationParams", "ValidationResult", "read_observations", "merge_observations",
@@ -628,8 +628,7 @@ def refuse_existing(out_dir: str, overwrite: bool = False, hint: str = OVERWRITE
 
 def _write(path, data: bytes | str):
     try:
-        with open(path, "wb") as f:
-            f.write(data.encode("utf-8") if isinstance(data, str) else data)
+        write_bytes_atomic(path, data.encode("utf-8") if isinstance(data, str) else data)
     except OSError as e:
         raise SurveyError(f"cannot write the file ({e.strerror or e}).", path,
                           hint="Check that the folder exists and is writable.") from None
