@@ -559,7 +559,7 @@ def _writers():
         bundler.write_bundler(net, d / "bundle.out", d / "list.txt")
 
     def viewer_(d):
-        from test_gltf_data import realistic_field, tiny_glb
+        from helpers.glb import realistic_field, tiny_glb
         viewer.write_viewer(d / "viewer.html", tiny_glb(realistic_field(4, (8, 8))),
                             {"title": "t"}, overwrite=True)  # (a direct write makes it)
 
