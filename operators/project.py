@@ -28,6 +28,7 @@ from ..addon.errors import SurveyError
 from ..addon.images.masks import MaskSpec
 from ..addon.outputs import SET_NAMES, StagedOutputs, check_new
 from ..addon.texturing import warmup as kernels
+from ..addon.texturing.harmonise import HarmoniseOptions
 from ..addon.texturing.job import TexturingOptions
 from ..addon.texturing.projection import ProjectionParams
 from . import survey_scene, thermal_scene
@@ -101,6 +102,18 @@ class _ProjectSettings:
                            description="Per texel, fuse at most this many views: the "
                                        "best-ranked for its face that pass every test "
                                        "(0: every view)")
+    harmonise: EnumProperty(
+        name="Harmonise", default="NONE",
+        items=[("NONE", "None", "Use the images' values as measured"),
+               ("OFFSETS", "Offsets", "One offset per image from where the images overlap "
+                                      "(camera drift between shutter calibrations)"),
+               ("GAINS", "Gains and Offsets", "A gain and an offset per image")],
+        description="Per-image corrections estimated from the overlaps and applied before "
+                    "fusion; recorded in report.json and the EXR (docs/fusion.md)")
+    harmonise_reference: StringProperty(
+        name="Reference Image", default="",
+        description="Keep this image's level (name or file stem); empty: the weighted mean "
+                    "of the offsets is zero")
     use_image_mask: BoolProperty(name="Image Mask", default=False,
                                  description="Per image: keep pixels at or above the threshold "
                                              "of its normalised range, largest component only")
@@ -141,7 +154,9 @@ class _ProjectSettings:
             params=ProjectionParams(max_angle=self.max_angle, blend=self.blend,
                                     max_views=self.max_views),
             image_mask=MaskSpec(mode="threshold", threshold=self.mask_threshold)
-            if self.use_image_mask else None)
+            if self.use_image_mask else None,
+            harmonise=None if self.harmonise == "NONE" else HarmoniseOptions(
+                mode=self.harmonise.lower(), reference=self.harmonise_reference or None))
         display = context.scene.thermal3d_display
         self._options = pipeline.JobOptions(texturing=opts, display=pipeline.Display(
             palette=display.palette, reverse=display.reverse))
@@ -224,8 +239,11 @@ class _ProjectSettings:
             prop_temperature(layout, context, self, "valid_min")
             prop_temperature(layout, context, self, "valid_max")
         for p in ("texture_size", "texel_size", "blend", "max_angle", "max_views",
-                  "use_image_mask"):
+                  "harmonise"):
             layout.prop(self, p)
+        if self.harmonise != "NONE":
+            layout.prop(self, "harmonise_reference")
+        layout.prop(self, "use_image_mask")
         if self.use_image_mask:
             layout.prop(self, "mask_threshold")
 

@@ -77,8 +77,8 @@ ENGINE = ("addon.errors", "addon.limits", "addon.outputs", "addon.pipeline", "ad
           "addon.cameras.metashape", "addon.cameras.rig", "addon.cameras.tandem",
           "addon.delivery.pointcloud", "addon.images.masks", "addon.inspection.tasks",
           "addon.inspection.validation", "addon.inspection.validation_job",
-          "addon.texturing.projection", "operators.gltf_export", "operators.survey_scene",
-          "operators.thermal_scene")
+          "addon.texturing.harmonise", "addon.texturing.projection", "operators.gltf_export",
+          "operators.survey_scene", "operators.thermal_scene")
 
 
 #: The flag of each checked option (addon.limits keys), for the messages.
@@ -220,6 +220,13 @@ def _projection_args(ap: argparse.ArgumentParser) -> None:
     t.add_argument("--max-views", type=_views, default=16,
                    help="per texel, fuse at most this many views: the best-ranked for its "
                         "face that pass every test (default 16; 0 = every view)")
+    t.add_argument("--harmonise", choices=["none", "offsets", "gains"], default="none",
+                   help="estimate one offset per image (gains: and a gain) from where the "
+                        "images overlap and apply it before fusion (camera drift); recorded "
+                        "in report.json and the EXR header. Never on by default")
+    t.add_argument("--harmonise-reference", metavar="NAME",
+                   help="keep this image's level (its name or file stem) instead of the "
+                        "weighted mean of the offsets")
 
 
 def _display_args(ap: argparse.ArgumentParser) -> None:
@@ -529,11 +536,16 @@ def _job_options(t3d, args):
     t3d.limits.check("mask_threshold", args.mask_threshold, FLAGS)
     spec = t3d.masks.MaskSpec(mode="threshold", threshold=args.mask_threshold) \
         if args.image_mask == "threshold" else None
+    if args.harmonise_reference and args.harmonise == "none":
+        raise t3d.errors.SurveyError("--harmonise-reference needs --harmonise offsets or "
+                                     "gains.", hint="Add --harmonise offsets.")
+    harmonise = None if args.harmonise == "none" else t3d.harmonise.HarmoniseOptions(
+        mode=args.harmonise, reference=args.harmonise_reference)
     tex = t3d.texturing.TexturingOptions(
         image_mask=spec, units=args.units, scale=args.scale, offset=args.offset,
         valid_range=tuple(args.valid_range) if args.valid_range else (None, None),
         mask_dir=args.masks, texture_size=args.texture_size, texel_size=args.texel_size,
-        params=params)
+        params=params, harmonise=harmonise)
     correction = None
     if args.emissivity is not None or args.materials is not None:
         correction = t3d.pipeline.Correction(

@@ -1,6 +1,7 @@
 """The thermal texturing job: radiometric images + cameras + mesh -> temperature.exr + report.
 
-Stages (each timed in the report): match images, read rasters, atlas, texel rasterisation,
+Stages (each timed in the report): match images, read rasters, atlas, harmonisation (opt-in:
+per-image offsets from the overlaps, addon.texturing.harmonise), texel rasterisation,
 projection and fusion (visibility, sampling, fusion), gutter fill, EXR writing. No bpy; the
 Blender operator and the batch script call ``run`` and build the scene from its result.
 """
@@ -14,7 +15,7 @@ import os
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -34,6 +35,7 @@ from ..raycast import RayCaster
 from . import view_maps
 from . import warmup as kernels
 from .atlas import (
+    TexelSurface,
     available_memory,
     gutter_fill,
     median_gsd,
@@ -42,6 +44,12 @@ from .atlas import (
     tile_faces,
     unwrap,
 )
+from .harmonise import (
+    HarmoniseOptions,
+    disagreement_warning,
+    estimate,
+    image_noise,
+)
 from .projection import (
     FORMULA,
     ProjectionParams,
@@ -49,6 +57,8 @@ from .projection import (
     fuse_steps,
     in_visit_order,
     reference_gsd,
+    refresh_images,
+    view_samples_steps,
 )
 from .raster import fill, put, scatter, scatter_take, viewer_channels
 from .view_maps import MapPrefetch
@@ -75,6 +85,7 @@ class TexturingOptions:
     tile_rows: int | None = None   # fuse in tiles of this many atlas rows (default: when the
     #                                atlas does not fit in memory whole,
     # addon.texturing.atlas.plan_tiles)
+    harmonise: HarmoniseOptions | None = None   # per-image offsets before fusion (opt-in)
 
 
 @dataclass
@@ -318,6 +329,8 @@ class _Job:
     timings: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     survey_date: str | None = None
+    map_cache: dict | None = None      # the views' maps, kept for fusion by harmonisation
+    harmonisation: object = None       # addon.texturing.harmonise.Harmonisation
 
 
 def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs, prepare):
@@ -338,11 +351,14 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs
         jobs.append(job.prefetch)
     yield from _read_images(job, t0)
     _make_atlas(job)
+    if job.opt.harmonise is not None:
+        yield from _harmonise(job)
     yield from _fuse_tiles(job)
     figures = _finish_channels(job)
     result = TexturingResult(job.atlas, job.surface, job.fusion, job.channels,
                              _report(job, figures), [v.key for v in job.views],
-                             _exr_attributes(job.opt.params, job.views, job.survey_date),
+                             _exr_attributes(job.opt.params, job.views, job.survey_date,
+                                             job.harmonisation),
                              images={v.key: img for v, img in zip(job.views, job.images)})
     if exr_path:
         t = time.perf_counter()
@@ -447,6 +463,78 @@ def _make_atlas(job: _Job) -> None:
         job.log(f"fusing in {len(job.tiles)} tiles of {job.tile_rows} atlas rows")
 
 
+def _sample_surface(job: _Job, limit: int) -> tuple[TexelSurface, int]:
+    """(about ``limit`` covered texels spread evenly over the atlas: every s-th texel of each
+    tile, s from the mesh area in texels; the number of covered texels), for harmonisation.
+    One tile's texels are held at a time."""
+    area = float(face_areas(job.atlas.vertices, job.atlas.faces).sum())
+    step = max(1, int(area / job.atlas.texel_size ** 2 // max(limit, 1)))
+    picked, total = [], 0
+    for faces in job.tiles:
+        surf = rasterize(job.atlas, faces=faces)
+        total += len(surf)
+        picked.append(_Picked(surf, np.arange(0, len(surf), step)))
+        del surf
+    first = picked[0]
+
+    def cat(name):
+        arrays = [getattr(p, name) for p in picked]
+        return None if any(a is None for a in arrays) else np.concatenate(arrays)
+    return TexelSurface(first.width, first.height, cat("rows"), cat("cols"), cat("xyz"),
+                        cat("texel_normal"), cat("face"), cat("bary"), first.area, 0, 0,
+                        first.face_normals), total
+
+
+class _Picked:
+    """The per-texel arrays of a TexelSurface at texels ``idx`` (the rest let go)."""
+
+    def __init__(self, surf, idx):
+        self.width, self.height, self.area = surf.width, surf.height, surf.area
+        self.face_normals = surf.face_normals
+        for name in ("rows", "cols", "xyz", "texel_normal", "face", "bary"):
+            a = getattr(surf, name)
+            setattr(self, name, None if a is None else a[idx])
+
+
+def _harmonise(job: _Job):
+    """Per-image corrections from the overlaps (addon.texturing.harmonise) applied to
+    job.images before fusion; the views' maps are kept (job.map_cache) for the fusion, with
+    the harmonised images in them. Yields ("harmonise", k, n)."""
+    t = time.perf_counter()
+    opt = job.opt.harmonise
+    names = [v.name for v in job.views]
+    if opt.reference is not None:     # an image's name, key or file stem
+        ref = next((v.name for v in job.views if opt.reference in (
+            v.name, v.key, os.path.splitext(os.path.basename(v.name))[0])), opt.reference)
+        opt = replace(opt, reference=ref)
+        if ref not in names:
+            raise SurveyError(f"the harmonisation reference '{opt.reference}' is not an "
+                              "image of the survey.",
+                              hint=f"Give an image name or file stem such as '{job.views[0].key}'.")
+    surface, total = _sample_surface(job, opt.max_texels)
+    job.map_cache = {}
+    samples = yield from relay(
+        view_samples_steps(surface, job.views, job.images, job.caster, job.opt.params,
+                           map_cache=job.map_cache, prefetch=job.prefetch),
+        lambda kn: ("harmonise", *kn))
+    job.prefetch = None                       # its maps are in the cache now
+    per_pixel = (job.gsd_median / job.atlas.texel_size) ** 2 * len(surface) / max(total, 1)
+    h = job.harmonisation = estimate(samples, len(job.views), opt, names,
+                                     texels_per_pixel=per_pixel)
+    h.extra["texels_sampled"] = int(len(surface))
+    job.images = [h.apply(k, img) for k, img in enumerate(job.images)]
+    refresh_images(job.map_cache, job.views, job.images)
+    for k, view in enumerate(job.views):
+        e = {"offset_K": float(h.offsets[k]), "offset_std_K": float(h.offset_std[k])}
+        if h.mode == "gains":
+            e["gain"] = float(h.gains[k])
+        job.per_image[view.key]["harmonisation"] = e
+    job.timings["harmonisation"] = time.perf_counter() - t
+    job.log(f"harmonised {len(job.views)} images ({h.mode}, {h.anchor}): views' spread "
+            f"{h.rms_before:.2f} -> {h.rms_after:.2f} K rms over {h.texels} texels "
+            f"({job.timings['harmonisation']:.1f} s)")
+
+
 _FILLS = {"T": np.nan, "n": 0.0, "std": np.nan, "best": -1.0, "angle": np.nan,
           "gsd": np.nan, "distance": np.nan}     # each channel where no texel is
 
@@ -458,7 +546,7 @@ def _fuse_tiles(job: _Job):
     tiles = job.tiles
     job.stats = [ViewStats() for _ in job.views]
     job.g_ref = None if len(tiles) == 1 else reference_gsd(job.views, job.atlas.vertices)
-    cache = {} if len(tiles) > 1 else None
+    cache = job.map_cache if job.map_cache is not None else ({} if len(tiles) > 1 else None)
     t_rast = t_proj = 0.0
     parts: dict = {}
     for ti, faces in enumerate(tiles):
@@ -486,6 +574,7 @@ def _fuse_tiles(job: _Job):
         job.surface, job.fusion = (None, None) if len(tiles) > 1 else (surface, fusion)
         del surface, fusion
     del cache
+    job.map_cache = None
     job.timings["texel rasterisation"] = t_rast
     job.timings["projection and fusion"] = t_proj
     for k, v in parts.items():      # its parts
@@ -584,6 +673,13 @@ def _report(job: _Job, figures: dict) -> dict:
                                "frame; nothing was written.")
     if figures["median_angle"] is not None:
         report["coverage"]["median_best_angle_deg"] = figures["median_angle"]
+    report["harmonisation"] = None if job.harmonisation is None else \
+        job.harmonisation.report([v.key for v in job.views])
+    if job.harmonisation is None and len(job.views) > 1:
+        noise = float(np.nanmedian([image_noise(img) for img in job.images]))
+        warning = disagreement_warning(job.channels["std"], job.channels["n"], noise)
+        if warning:
+            job.warnings.append(warning)
     return report
 
 
@@ -603,10 +699,20 @@ def survey_date(paths) -> str | None:
     return min(times).isoformat() if times else None
 
 
-def _exr_attributes(params: ProjectionParams, views, date: str | None = None) -> dict:
-    """temperature.exr's header: units, fusion, parameters, source images, channels, and
-    the survey date (thermal3d:survey_date) where the images record one."""
+def _exr_attributes(params: ProjectionParams, views, date: str | None = None,
+                    harmonisation=None) -> dict:
+    """temperature.exr's header: units, fusion, parameters, source images, channels, the
+    survey date (thermal3d:survey_date) where the images record one, and whether and how the
+    images were harmonised (thermal3d:harmonisation: "none", or the mode, anchor, pivot and
+    per-image corrections as JSON)."""
     extra = {"thermal3d:survey_date": date} if date else {}
+    h = harmonisation
+    extra["thermal3d:harmonisation"] = "none" if h is None else json.dumps({
+        "mode": h.mode, "anchor": h.anchor, "pivot_C": h.pivot_C,
+        "model": h.report([])["model"],
+        "offsets_K": {v.key: float(o) for v, o in zip(views, h.offsets)},
+        **({"gains": {v.key: float(g) for v, g in zip(views, h.gains)}}
+           if h.mode == "gains" else {})})
     return {
         "thermal3d:units": "degC",
         "thermal3d:fusion": params.blend,

@@ -69,6 +69,7 @@ from .fusion import (
     fuse_faces,
     group_texels,
     interleave_bits,
+    pack_image,
     visit_order,
 )
 from .view_maps import GroupMaps, view_groups
@@ -347,6 +348,79 @@ def fuse_steps(surface, views: list[View], images: list[np.ndarray], caster,
             yield k + 1, nv
     return _fusion(out, counts, texels, params, g_ref, run, len(groups) if K and nv else 1,
                    spare)
+
+
+@dataclass
+class ViewSamples:
+    """What every view would contribute to the fusion at some texels, sparse: sample s is
+    view ``view[s]`` at texel ``texel[s]`` (an index into the surface), with the fusion's
+    weight ``w[s]`` (the module docstring's w_k) and value ``T[s]`` (°C). Every view that
+    passes the tests is sampled (no max_views)."""
+
+    texel: np.ndarray   # (S,) int64
+    view: np.ndarray    # (S,) int32
+    w: np.ndarray       # (S,) float64
+    T: np.ndarray       # (S,) float64
+
+
+def view_samples_steps(surface, views: list[View], images: list[np.ndarray], caster,
+                       params: ProjectionParams | None = None, g_ref: float | None = None,
+                       map_cache: dict | None = None, prefetch=None):
+    """Generator (steps as fuse_steps) returning the ViewSamples of ``surface``'s texels:
+    the same tests, weights and maps as the fusion (the maps from ``map_cache`` / ``prefetch``
+    and kept there for it), each view fused on its own; for per-image harmonisation
+    (addon.texturing.harmonise)."""
+    params = ProjectionParams(**{**(params or ProjectionParams()).as_dict(),
+                                 "max_views": 0, "blend": "weighted"})
+    _check_params(params)
+    K, nv = len(surface.xyz), len(views)
+    if g_ref is None:
+        g_ref = reference_gsd(views, surface.xyz) if K else 1.0
+    run = _Run()
+    parts: list = []
+    if K and nv:
+        texels, start, count, fc, fr, fn = _face_groups(surface)
+        xyz = np.ascontiguousarray(surface.xyz[texels], dtype=np.float64)
+        faces = FaceTexels(start, count, fc, fr, fn, xyz)
+        groups = view_groups(views, False)
+        run.total = nv + nv * -(-len(start) // FACE_CHUNK)
+        for grp in groups:
+            key = (tuple(grp), params.depth_edge_rel)
+            maps = yield from _group_maps(grp, key, views, images, caster, params, map_cache,
+                                          prefetch, run)
+            prefetch = None
+            va, off, pixels, emap = maps
+            for j, k in enumerate(grp):
+                one = ({n: va[n][j:j + 1] if n.startswith("view_") else va[n] for n in va},
+                       off[j:j + 1], pixels, emap)
+                out = Accumulators(acc=np.zeros((K, 4)),
+                                   best=np.full((K, 5), np.nan, np.float32),
+                                   best_view=np.full(K, -1, np.int32),
+                                   med=np.full(1, np.nan), counters=None)
+                out.best[:, 0] = -1.0
+                counts = np.zeros((1, N_COUNTERS), np.int64)
+                yield from _fuse_group(faces, one, _tests(params, g_ref, int(k), False), out,
+                                       counts, [0], run)
+                used = np.flatnonzero(out.acc[:, 0] > 0)
+                w = out.acc[used, 0]
+                parts.append((texels[used], np.full(len(used), k, np.int32), w,
+                              out.acc[used, 1] / w))
+            del maps
+        del xyz, faces
+    elif prefetch is not None:
+        prefetch.stop()
+    if not parts:
+        return ViewSamples(np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros(0),
+                           np.zeros(0))
+    return ViewSamples(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
+
+
+def refresh_images(map_cache: dict, views: list[View], images: list[np.ndarray]) -> None:
+    """Put ``images`` (°C, as their cameras) into the cached maps of ``map_cache`` (after
+    they changed, e.g. harmonised), so a later fusion reads them."""
+    for key, (va, off, pixels, emap) in map_cache.items():
+        for j, k in enumerate(key[0]):
+            pack_image(pixels, int(off[j]), np.ascontiguousarray(images[k], dtype=np.float32))
 
 
 def _check_params(params: ProjectionParams) -> None:
