@@ -25,7 +25,7 @@ from .delivery import orthophoto, pointcloud, viewer
 from .display import colorbar, palettes
 from .errors import SurveyError
 from .inspection import roi as roi_files
-from .inspection import tasks
+from .inspection import tasks, validation
 from .outputs import OVERWRITE_HINT, check_new
 from .texturing.job import TexturingOptions, run_steps, texel_image, write_temperature_exr
 
@@ -144,6 +144,10 @@ class JobOptions:
     rois: dict | None = None             # a tasks.load_rois spec
     rois_source: str = ""                # its file (for messages)
     deliverables: Deliverables = field(default_factory=Deliverables)
+    #: control points with T_obs ({id: {"xyz", "T_obs", ...}}): with harmonisation and no
+    #: reference image, the level is anchored to them (anchor_level)
+    anchor_points: dict | None = None
+    anchor_max_distance: float = 0.05    # m: points farther from the mesh are not used
 
     def check(self, names: dict | None = None) -> None:
         """SurveyError for a value outside its physical range (addon.limits) or a
@@ -262,6 +266,11 @@ def job_steps(network, V, F, image_dir: str, options: JobOptions, face_materials
     opt = options
     result = yield from run_steps(network, V, F, image_dir, opt.texturing, exr_path=None,
                                   overwrite=overwrite, log=log)
+    h = opt.texturing.harmonise
+    if h is not None and h.reference is None and opt.anchor_points:
+        shift = anchor_level(result, opt.anchor_points, V, F, opt.anchor_max_distance)
+        log(f"harmonisation anchored to {shift['points']} control points: level shifted by "
+            f"{shift['shift_K']:+.2f} K")
     fusion = result.fusion
     if fusion is None and (opt.correction is not None or opt.rois):
         at = result.report["atlas"]
@@ -297,6 +306,58 @@ def job_steps(network, V, F, image_dir: str, options: JobOptions, face_materials
                                    face_materials, opt.rois_source)
     return JobResult(result, T_show, extra.get("T_corrected", result.channels["T"]), record,
                      vmin, vmax, opt.display.mode, stats, timings)
+
+
+def anchor_level(result, points: dict, V, F, max_distance: float = 0.05) -> dict:
+    """Anchor a harmonised texture's level to control points with T_obs: shift it, the
+    images it was fused from and the recorded offsets by c = mean(T_obs - T_3D) over the
+    points the texture sees (T_3D bilinear at the closest surface point). A common shift of
+    every image moves each fused value by exactly c (weighted mean, best view and median
+    alike) and leaves the spread, so nothing is fused again. Returns the record that goes
+    into report.json's harmonisation "anchor_points"; SurveyError when no point is usable."""
+    ids = [k for k, p in points.items() if p.get("T_obs") is not None]
+    X = np.array([points[k]["xyz"] for k in ids], np.float64).reshape(-1, 3)
+    Xs, face, bary, dmesh = validation.closest_points(np.asarray(V, np.float64),
+                                                      np.asarray(F, np.int64), X)
+    atlas = result.atlas
+    uv = np.einsum("ij,ijk->ik", bary, atlas.uv[atlas.faces[face]])
+    T3 = validation.sample_bilinear(np.asarray(result.channels["T"], np.float64),
+                                    uv[:, 0] * atlas.width, uv[:, 1] * atlas.height,
+                                    fallback_nearest=True)
+    ok = np.isfinite(T3) & (dmesh <= max_distance)
+    if not ok.any():
+        raise SurveyError("no control point with T_obs lies on the textured surface, so the "
+                          "harmonised level cannot be anchored to them.",
+                          hint="Check --max-control-distance, or give --harmonise-reference.")
+    T_obs = np.array([float(points[k]["T_obs"]) for k in ids])
+    c = float(np.mean(T_obs[ok] - T3[ok]))
+    ch = result.channels
+    ch["T"] += np.float32(c)
+    if "Y" in ch:
+        ch["Y"] = np.where(ch["A"] > 0, ch["Y"] + np.float32(c), ch["Y"]).astype(np.float32)
+    if result.fusion is not None:
+        result.fusion.T += np.float32(c)
+    for key in list(result.images):
+        result.images[key] = (result.images[key] + np.float32(c)).astype(np.float32)
+    rep = result.report
+    cov = rep["coverage"]
+    for k in ("temperature_min_C", "temperature_max_C"):
+        if cov.get(k) is not None:
+            cov[k] += c
+    har = rep["harmonisation"]
+    for key, e in har["images"].items():
+        e["offset_K"] += c
+        rep["images"][key]["harmonisation"]["offset_K"] = e["offset_K"]
+    record = {"points": int(ok.sum()), "shift_K": c,
+              "residuals_K": {ids[i]: float(T_obs[i] - T3[i] - c) if ok[i] else None
+                              for i in range(len(ids))}}
+    har["anchor"] = "control points " + ", ".join(ids[i] for i in np.flatnonzero(ok))
+    har["anchor_points"] = record
+    attrs = json.loads(result.attributes["thermal3d:harmonisation"])
+    attrs["anchor"] = har["anchor"]
+    attrs["offsets_K"] = {k: v + c for k, v in attrs["offsets_K"].items()}
+    result.attributes["thermal3d:harmonisation"] = json.dumps(attrs)
+    return record
 
 
 def display_range(display: Display, T, report_images: dict, shift: float = 0.0):

@@ -327,6 +327,8 @@ def run(args) -> int:
                 "(--images with radiometric TIFFs) there is no validation report")
         if validating and project:
             outputs += [os.path.join(out, n) for n in t3d.validation_job.FILES]
+            options.anchor_points = points          # the harmonised level is theirs
+            options.anchor_max_distance = args.max_control_distance
         if args.estimate_rig:
             outputs.append(os.path.abspath(args.estimate_rig))
         for path in outputs:

@@ -257,3 +257,38 @@ def test_batch_harmonise_flags(drifted, tmp_path):
         assert abs(e["offset_K"] + d[k] - d[ref]) < 0.05, (k, e)
     attrs = read_exr(str(tmp_path / "out" / "temperature.exr"))[1]
     assert json.loads(attrs["thermal3d:harmonisation"])["offsets_K"][ref] == 0.0
+
+
+def test_anchored_to_control_points(drifted):
+    """With control points carrying T_obs the harmonised level is theirs: T_obs here is the
+    analytic field, so the anchored texture is the truth's level (the weighted-mean level of
+    the injected drift is not), and the images and offsets moved with it."""
+    from addon.background import drain
+    from addon.pipeline import JobOptions, job_steps
+
+    s, folder, d = drifted
+    scene = s["scene"]
+    clean = _run(s, s["colmap_celsius"])
+    seen = np.flatnonzero(clean.fusion.n >= 3)
+    pick = seen[np.linspace(0, len(seen) - 1, 6).astype(int)]
+    xyz = clean.surface.xyz[pick]
+    points = {f"P{i + 1}": {"xyz": x, "T_obs": float(scene.temperature(x[None])[0])}
+              for i, x in enumerate(xyz)}
+    opts = JobOptions(texturing=TexturingOptions(texel_size=0.05, harmonise=HarmoniseOptions()),
+                      anchor_points=points)
+    job = drain(job_steps(s["network"], scene.vertices, scene.faces, folder, opts))
+    res = job.texturing
+    rep = res.report["harmonisation"]
+    assert rep["anchor"].startswith("control points P1") and rep["anchor_points"]["points"] == 6
+    truth = scene.temperature(res.surface.xyz)
+    err = res.fusion.T - truth
+    ok = np.isfinite(err)
+    assert abs(np.median(err[ok])) < 0.03, np.median(err[ok])
+    keys = list(rep["images"])
+    got = np.array([rep["images"][k]["offset_K"] for k in keys])
+    inj = np.array([d[k] for k in keys])
+    assert np.max(np.abs(got + inj)) < 0.06            # the absolute drift, level included
+    res_k = rep["anchor_points"]["residuals_K"]
+    assert all(abs(r) < 0.3 for r in res_k.values()), res_k      # the texture at a point
+    h = json.loads(res.attributes["thermal3d:harmonisation"])
+    assert h["anchor"] == rep["anchor"] and h["offsets_K"][keys[0]] == pytest.approx(got[0])
