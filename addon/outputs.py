@@ -183,6 +183,7 @@ class StagedOutputs:
         _remove_stale(parent, prefix, self.out)
         for _ in range(100):
             self.path = tempfile.mkdtemp(prefix=prefix, dir=parent)
+            _as_made_by_user(self.path)         # a new ``out`` is this folder renamed
             self._lock = _lock(self.path)
             if self._lock is not False:         # ours (or no locks here)
                 break                           # else another job's cleanup took it: again
@@ -252,6 +253,16 @@ class StagedOutputs:
         if _held(self._lock):
             os.close(self._lock)
         self._lock = None
+
+
+def _as_made_by_user(folder: str) -> None:
+    """Give a folder from mkdtemp (0o700) the mode os.makedirs would: 0o777 less the umask."""
+    mask = os.umask(0)
+    os.umask(mask)
+    try:
+        os.chmod(folder, 0o777 & ~mask)
+    except OSError:
+        pass
 
 
 def _lock(path: str):

@@ -594,3 +594,21 @@ def test_the_writers_bytes_are_those_of_a_direct_write(tmp_path, monkeypatch, fa
     atomic, direct = _digests(tmp_path / "atomic"), _digests(tmp_path / "direct")
     assert atomic == direct and atomic, (atomic, direct)
     assert not [n for n in os.listdir(tmp_path / "atomic") if n.endswith(".tmp")]
+
+
+def test_a_new_output_folder_has_the_mode_makedirs_gives(tmp_path):
+    """A job's new output folder is its staging folder renamed: not mkdtemp's 0o700, but
+    0o777 less the umask, like a folder the user makes."""
+    from addon.outputs import StagedOutputs
+
+    old = os.umask(0o022)
+    try:
+        stage = StagedOutputs(str(tmp_path / "out"))
+        (tmp_path / "ref").mkdir()
+        with open(os.path.join(stage.path, "report.json"), "w") as f:
+            f.write("{}")
+        stage.commit()
+    finally:
+        os.umask(old)
+    mode = os.stat(tmp_path / "out").st_mode & 0o777
+    assert mode == os.stat(tmp_path / "ref").st_mode & 0o777 == 0o755
