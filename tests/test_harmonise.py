@@ -19,7 +19,6 @@ from addon.texturing.job import TexturingOptions, run
 from addon.texturing.projection import ViewSamples
 from helpers.synthetic_thermal import write_survey
 
-pytestmark = pytest.mark.engine
 
 
 def _chain_samples(n_views=30, K=40_000, seed=0, gains=None, outliers=0.02, noise=0.1):
@@ -49,6 +48,7 @@ def _chain_samples(n_views=30, K=40_000, seed=0, gains=None, outliers=0.02, nois
     return s, o, g, [f"IMG_{k:03d}" for k in range(n_views)]
 
 
+@pytest.mark.engine
 def test_offsets_recovered_with_the_level_kept():
     s, o, _, names = _chain_samples()
     h = estimate(s, len(names), HarmoniseOptions(), names)
@@ -63,6 +63,7 @@ def test_offsets_recovered_with_the_level_kept():
     assert rep["anchor"] == "weighted mean" and rep["model"] == "T' = T + offset"
 
 
+@pytest.mark.engine
 def test_reference_image_keeps_its_level():
     s, o, _, names = _chain_samples(seed=1)
     h = estimate(s, len(names), HarmoniseOptions(reference="IMG_010"), names)
@@ -73,6 +74,7 @@ def test_reference_image_keeps_its_level():
         estimate(s, len(names), HarmoniseOptions(reference="NOPE"), names)
 
 
+@pytest.mark.engine
 def test_gains_and_offsets():
     rng = np.random.default_rng(2)
     g = rng.uniform(0.95, 1.05, 30)
@@ -87,6 +89,7 @@ def test_gains_and_offsets():
     assert abs(float(c @ (h.gains - 1.0))) < 1e-9 and abs(float(c @ h.offsets)) < 1e-9
 
 
+@pytest.mark.engine
 def test_images_that_overlap_nothing():
     s, o, _, names = _chain_samples(n_views=10, K=5000)
     lone = ViewSamples(np.concatenate([s.texel, [10**6]]), np.concatenate([s.view, [10]]),
@@ -98,6 +101,7 @@ def test_images_that_overlap_nothing():
                              np.ones(5)), 5, HarmoniseOptions(), names[:5])
 
 
+@pytest.mark.engine
 def test_disagreement_warning():
     n = np.full(1000, 3.0)
     assert disagreement_warning(np.full(1000, 0.1), n, 0.05) is None
@@ -133,6 +137,7 @@ def _run(s, images, harmonise=None):
                TexturingOptions(texel_size=0.05, harmonise=harmonise))
 
 
+@pytest.mark.engine
 def test_injected_drift_is_recovered(drifted, tmp_path):
     s, folder, d = drifted
     clean = _run(s, s["colmap_celsius"])
@@ -177,6 +182,7 @@ def test_injected_drift_is_recovered(drifted, tmp_path):
     assert read_exr(path)[1]["thermal3d:harmonisation"] == "none"
 
 
+@pytest.mark.engine
 def test_reference_image_on_the_survey(drifted):
     s, folder, d = drifted
     ref = s["network"].views[4].name             # the image name the user gives
@@ -193,6 +199,7 @@ def test_reference_image_on_the_survey(drifted):
 
 # ------------------------------------------------------------------ the real DUNR survey
 
+@pytest.mark.engine
 def test_dunr_drift(tmp_path):
     """DUNR's WIRIS drifts: harmonised, the views' spread (median std) falls by more than
     30 %, and the offsets follow the capture times: a steady fall within each run of images
@@ -259,6 +266,7 @@ def test_batch_harmonise_flags(drifted, tmp_path):
     assert json.loads(attrs["thermal3d:harmonisation"])["offsets_K"][ref] == 0.0
 
 
+@pytest.mark.engine
 def test_anchored_to_control_points(drifted):
     """With control points carrying T_obs the harmonised level is theirs: T_obs here is the
     analytic field, so the anchored texture is the truth's level (the weighted-mean level of
