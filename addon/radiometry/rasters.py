@@ -757,7 +757,8 @@ _PICTURE_MAGIC = ((b"\xff\xd8", "JPEG"), (b"\x89PNG", "PNG"), (b"BM", "BMP"), (b
 
 
 def _refuse_picture_files(path: str) -> None:
-    """JPEG/PNG/BMP/GIF/WebP files (by content, or by name when unreadable) are refused."""
+    """JPEG/PNG/BMP/GIF/WebP files (by content, or by name when unreadable) are refused
+    (radiometric JPEGs are read before this: addon.radiometry.rjpeg)."""
     try:
         with open(path, "rb") as fh:
             head = fh.read(8)
@@ -771,46 +772,59 @@ def _refuse_picture_files(path: str) -> None:
     if kind:
         raise SurveyError(
             f"this is a {kind} file: {kind} files are colour pictures, not measurements; their "
-            f"pixels are palette colours, not temperatures (a DJI R-JPEG keeps its "
-            f"temperatures in metadata that must be extracted first).", path, hint=EXPORT_HINT)
+            f"pixels are palette colours, not temperatures"
+            + (" (and this one carries no FLIR radiometric record or DJI thermal data, which "
+               "are read from R-JPEGs)" if kind == "JPEG" else "") + ".", path,
+            hint=EXPORT_HINT)
 
 
 def read_radiometric(path, units: str | None = None, scale: float | None = None,
                      offset: float | None = None,
                      valid_range: tuple[float | None, float | None] = (None, None),
                      mask_path: str | None = None,
-                     expected_size: tuple[int, int] | None = None) -> RadiometricImage:
-    """Read a single-band radiometric TIFF as °C (float32, NaN where not usable).
+                     expected_size: tuple[int, int] | None = None,
+                     dji_sdk: str | None = None) -> RadiometricImage:
+    """Read a single-band radiometric TIFF, or a radiometric JPEG, as °C (float32, NaN where
+    not usable).
 
     ``units`` (a UNITS key) or ``scale`` and ``offset`` (°C = raw × scale + offset) override
     detection. ``valid_range`` (°C, None = open) drops implausible values (e.g. the night
     sky below -30 °C). ``mask_path``: an image of the same size, white = use.
     ``expected_size`` (width, height): the camera's size; a different image size is an
-    error (images are never rescaled).
+    error (images are never rescaled). A FLIR R-JPEG (by content: the FLIR APP1 record) is
+    converted with its own constants (addon.radiometry.rjpeg; the user's units apply to its
+    raw counts); a DJI R-JPEG needs DJI's Thermal SDK, whose folder is ``dji_sdk``.
     """
     path = os.fspath(path)
     user = user_interpretation(units, scale, offset, path)
-    _refuse_picture_files(path)
+    from . import rjpeg      # (it imports this module)
+    jpeg = rjpeg.read_thermal_jpeg(path, user, expected_size, dji_sdk)
+    if jpeg is None:
+        _refuse_picture_files(path)
     lo, hi = valid_range if valid_range is not None else (None, None)
     if lo is not None and hi is not None and lo > hi:
         raise SurveyError(f"the valid temperature range is empty ({lo} > {hi} °C).", path,
                           hint="Give the lower limit first.")
 
-    raw, tags, n_pages = _read_tiff(path, expected_size)
-    reason = _colour_reason(raw, tags)
-    if reason:
-        raise _refuse_colour(reason, path)
-    if raw.ndim == 3 and 1 in raw.shape:
-        raw = raw.reshape([n for n in raw.shape if n != 1])
-    if raw.ndim != 2:
-        raise SurveyError(f"expected a single-band image, the first page has shape {raw.shape}.",
-                          path, hint="Give one single-band radiometric TIFF per image.")
-    _check_size(raw.shape, expected_size, path)
+    if jpeg is not None:
+        (raw, interp), tags = jpeg, {}
+    else:
+        raw, tags, n_pages = _read_tiff(path, expected_size)
+        reason = _colour_reason(raw, tags)
+        if reason:
+            raise _refuse_colour(reason, path)
+        if raw.ndim == 3 and 1 in raw.shape:
+            raw = raw.reshape([n for n in raw.shape if n != 1])
+        if raw.ndim != 2:
+            raise SurveyError(f"expected a single-band image, the first page has shape "
+                              f"{raw.shape}.", path,
+                              hint="Give one single-band radiometric TIFF per image.")
+        _check_size(raw.shape, expected_size, path)
 
-    interp = user if user is not None else detect_units(raw, tags, path)
-    if n_pages > 1:
-        interp = replace(interp, detail=interp.detail +
-                         f" (first of {n_pages} pages used)")
+        interp = user if user is not None else detect_units(raw, tags, path)
+        if n_pages > 1:
+            interp = replace(interp, detail=interp.detail +
+                             f" (first of {n_pages} pages used)")
 
     nodata = gdal_nodata(tags)
     use = (_read_mask(mask_path, raw.shape, path) if mask_path is not None
