@@ -1,21 +1,24 @@
-"""Radiometric images: single-band TIFFs read as temperatures in degrees Celsius.
+"""Radiometric images read as temperatures in degrees Celsius: single-band TIFFs, and
+radiometric JPEGs through addon.radiometry.rjpeg.
 
 Every raster is converted with a linear rule ``degC = raw * scale + offset`` whose origin is
-kept in an :class:`Interpretation` and reported per image. The rule is chosen in this order
-(see docs/radiometry.md):
+kept in an :class:`~addon.radiometry.interpretation.Interpretation` and reported per image.
+The rule is chosen in this order (see docs/radiometry.md):
 
 1. what the user gave (``units``, or ``scale`` and ``offset`` together): source ``"user"``;
 2. explicit metadata: GDAL ``SCALE``/``OFFSET``/``UNITTYPE`` (TIFF tag 42112), FLIR
    ``TlinearGain`` (XMP tag 700 or ImageDescription): source ``"metadata"``;
-3. data type and value range of the finite pixels (1st-99th percentiles): uint16
+3. a camera rule for a camera whose files say nothing (CAMERA_RULES: Workswell WIRIS):
+   source ``"camera rule"``;
+4. data type and value range of the finite pixels (1st-99th percentiles): uint16
    21000-45000 is centikelvin, 5300-11000 is TLinear 0.04 K; float -60..600 is Celsius, float
    whose 1st percentile is above 200 (and 99th below 900) is kelvin: source ``"value range"``;
-4. otherwise a SurveyError asking for ``--units`` or ``--scale``/``--offset``. int16 always
-   asks (DJI's int16 is 0.1 degC, but it overlaps the 0.04 K counts), and so do the Workswell
-   WIRIS counts, whose scale is not documented.
+5. otherwise a SurveyError asking for ``--units`` or ``--scale``/``--offset``. int16 always
+   asks (DJI's int16 is 0.1 degC, but it overlaps the 0.04 K counts).
 
-8-bit images, RGB(A) and palette TIFFs, JPEGs and PNGs are colourised thermograms, not
-measurements: they are refused with a message that says how to export radiometric TIFFs.
+8-bit images, RGB(A) and palette TIFFs, and JPEGs and PNGs without a radiometric record are
+colourised thermograms, not measurements: they are refused with a message that says how to
+export radiometric TIFFs.
 
 Pixels that must never be projected are NaN in :attr:`RadiometricImage.celsius`: the nodata
 value (GDAL tag 42113), NaN/inf, temperatures outside the valid range, and black pixels of an
@@ -38,30 +41,15 @@ import numpy as np
 from ..errors import SurveyError
 from ..images.size import MAX_PIXELS
 from . import kernels as radiometry_kernels
-
-ZERO_C = 273.15
-
-#: name -> (scale, offset) with degC = raw * scale + offset.
-UNITS: dict[str, tuple[float, float]] = {
-    "celsius": (1.0, 0.0),
-    "kelvin": (1.0, -ZERO_C),
-    "decikelvin": (0.1, -ZERO_C),
-    "centikelvin": (0.01, -ZERO_C),
-    "decicelsius": (0.1, 0.0),
-    "tlinear": (0.04, -ZERO_C),
-    "tlinear-0.4": (0.4, -ZERO_C),
-}
-
-#: name -> what one raw step is, for messages.
-UNIT_LABELS: dict[str, str] = {
-    "celsius": "°C",
-    "kelvin": "K",
-    "decikelvin": "0.1 K",
-    "centikelvin": "0.01 K",
-    "decicelsius": "0.1 °C",
-    "tlinear": "TLinear 0.04 K",
-    "tlinear-0.4": "TLinear 0.4 K",
-}
+from . import rjpeg
+from .interpretation import (
+    EXPORT_HINT,
+    UNIT_LABELS,
+    UNITS,
+    ZERO_C,
+    Interpretation,
+    linear_text,
+)
 
 _UNIT_ALIASES = {"tlinear-0.04": "tlinear", "tlinear0.04": "tlinear", "tlinear0.4": "tlinear-0.4",
                  "c": "celsius", "degc": "celsius", "°c": "celsius", "k": "kelvin"}
@@ -100,11 +88,6 @@ FLOAT_KELVIN = (200.0, 900.0)
 UNITS_HINT = ("Give the units with --units (celsius, kelvin, decikelvin, centikelvin, "
               "decicelsius, tlinear = 0.04 K, tlinear-0.4 = 0.4 K), or a linear conversion "
               "with --scale and --offset (°C = raw × scale + offset).")
-EXPORT_HINT = ("Export radiometric TIFFs instead: from DJI R-JPEGs with the DJI Thermal SDK "
-               "(`dji_irp -a measure --measurefmt float32`, then save the float32 °C raster as "
-               "a TIFF), from FLIR images with FLIR Tools / FLIR Thermal Studio (radiometric "
-               "TIFF export), from Workswell WIRIS with Workswell CorePlayer (radiometric TIFF "
-               "export).")
 WORKSWELL_NOTE = ("Workswell WIRIS radiometric TIFFs do not document their counts-to-"
                   "temperature scale: fit --scale and --offset to spot measurements "
                   "(contact or infrared-thermometer readings at markers), or export "
@@ -155,29 +138,6 @@ CAMERA_RULES = (
 RULE_PLAUSIBLE_C = (-70.0, 700.0)
 
 
-@dataclass(frozen=True)
-class Interpretation:
-    """How raw pixel values become temperatures: ``degC = raw * scale + offset``."""
-
-    units: str  # a UNITS key, a CameraRule name, or "linear" (user or GDAL scale/offset)
-    scale: float
-    offset: float
-    source: str  # "metadata", "camera rule", "value range", "user"
-    detail: str  # one human sentence
-    rule: dict | None = None  # CameraRule.as_dict() when a camera rule was used
-
-    def to_celsius(self, raw: np.ndarray) -> np.ndarray:
-        """float64 temperatures of ``raw``."""
-        return np.asarray(raw, dtype=np.float64) * self.scale + self.offset
-
-    def describe(self) -> str:
-        """e.g. 'centikelvin (0.01 K), from the value range: uint16 values ... .'"""
-        what = (f"{self.units} ({UNIT_LABELS[self.units]})" if self.units in UNIT_LABELS
-                else f"{self.units}, {linear_text(self.scale, self.offset)}" if self.rule
-                else f"linear, {linear_text(self.scale, self.offset)}")
-        return f"{what}, from the {self.source}: {self.detail}."
-
-
 @dataclass
 class RadiometricImage:
     """One thermogram in °C, NaN where it must not be used."""
@@ -219,12 +179,6 @@ class RadiometricImage:
             line += " No usable pixels"
         line += f"; masked: {masked}." if masked else "; nothing masked."
         return line
-
-
-def linear_text(scale: float, offset: float) -> str:
-    """'°C = raw × 0.01 − 273.15'."""
-    sign = "−" if offset < 0 else "+"
-    return f"°C = raw × {scale:g} {sign} {abs(offset):g}"
 
 
 # --------------------------------------------------------------------------------------
@@ -797,7 +751,6 @@ def read_radiometric(path, units: str | None = None, scale: float | None = None,
     """
     path = os.fspath(path)
     user = user_interpretation(units, scale, offset, path)
-    from . import rjpeg      # (it imports this module)
     jpeg = rjpeg.read_thermal_jpeg(path, user, expected_size, dji_sdk)
     if jpeg is None:
         _refuse_picture_files(path)

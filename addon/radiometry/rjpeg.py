@@ -71,7 +71,7 @@ import numpy as np
 from ..errors import SurveyError
 from ..images.size import MAX_PIXELS
 from .emissivity import atmospheric_transmission
-from .rasters import EXPORT_HINT, ZERO_C, Interpretation
+from .interpretation import EXPORT_HINT, ZERO_C, Interpretation
 
 # JPEG markers
 _SOI = 0xD8
