@@ -116,17 +116,22 @@ def _view_names(network) -> list[str]:
     return [v if isinstance(v, str) else v.name for v in views]
 
 
+#: Extensions of radiometric JPEGs (FLIR and DJI R-JPEGs; their content says which).
+JPEG_EXTS = (".jpg", ".jpeg")
+
+
 def _norm_exts(exts) -> tuple[str, ...]:
     return tuple(("." + e.lstrip(".")).lower() for e in exts)
 
 
-def _list_files(folder: str, exts: tuple[str, ...]) -> list[str]:
+def _list_files(folder: str, exts: tuple[str, ...], keep=None) -> list[str]:
     try:
         entries = sorted(os.listdir(folder))
     except OSError:
         return []
     return [os.path.join(folder, e) for e in entries
-            if os.path.splitext(e)[1].lower() in exts and os.path.isfile(os.path.join(folder, e))]
+            if os.path.splitext(e)[1].lower() in exts and os.path.isfile(os.path.join(folder, e))
+            and (keep is None or keep(os.path.join(folder, e)))]
 
 
 def _subfolder(root: str, folders: list[str]) -> str | None:
@@ -147,13 +152,13 @@ def _subfolder(root: str, folders: list[str]) -> str | None:
     return cur
 
 
-def _match(names: list[str], folder: str, exts: tuple[str, ...], suffixes: tuple[str, ...]
-           ) -> ImageMatch:
+def _match(names: list[str], folder: str, exts: tuple[str, ...], suffixes: tuple[str, ...],
+           keep=None) -> ImageMatch:
     folder = os.fspath(folder)
     if not os.path.isdir(folder):
         raise SurveyError("the image folder does not exist.", folder,
                           hint="Give the folder that holds the radiometric images.")
-    files = _list_files(folder, exts)
+    files = _list_files(folder, exts, keep)
     paths: dict[str, str] = {}
     ambiguous: dict[str, list[str]] = {}
     used: set[str] = set()
@@ -167,7 +172,7 @@ def _match(names: list[str], folder: str, exts: tuple[str, ...], suffixes: tuple
         sub = _subfolder(folder, dirs)
         if sub is None:
             continue
-        cands = [p for p in _list_files(sub, exts)
+        cands = [p for p in _list_files(sub, exts, keep)
                  if os.path.splitext(os.path.basename(p))[0].lower() == stem.lower()]
         if len(cands) == 1 and cands[0] not in used:
             paths[n] = cands[0]
@@ -241,7 +246,7 @@ def _match(names: list[str], folder: str, exts: tuple[str, ...], suffixes: tuple
                       image_dir=folder)
 
 
-def match_radiometric(network, image_dir: str, exts=(".tif", ".tiff")) -> ImageMatch:
+def match_radiometric(network, image_dir: str, exts=(".tif", ".tiff"), jpeg=None) -> ImageMatch:
     """The radiometric file of each view of ``network`` (a CameraNetwork, a list of Views or
     of image names) in ``image_dir``.
 
@@ -253,8 +258,23 @@ def match_radiometric(network, image_dir: str, exts=(".tif", ".tiff")) -> ImageM
     a view with several candidates at the same level, or a file wanted by several views, is
     reported in ``ambiguous`` (and ``missing``/``unused``), not guessed. Only ``image_dir``
     itself is listed for ``unused`` (sub-folders such as CLAHE copies are not searched).
+
+    ``jpeg``: a test of a JPEG file's content (radiometric or not, e.g.
+    addon.radiometry.rjpeg's); then the views no TIFF matches are matched, by the same rules,
+    to the radiometric JPEGs of the folder (a TIFF of the same image wins).
     """
-    return _match(_view_names(network), image_dir, _norm_exts(exts), RADIOMETRIC_SUFFIXES)
+    names = _view_names(network)
+    first = _match(names, image_dir, _norm_exts(exts), RADIOMETRIC_SUFFIXES)
+    if jpeg is None or not first.missing:
+        return first
+    rest = [n for n in first.missing if n not in first.ambiguous]
+    second = _match(rest, image_dir, JPEG_EXTS, RADIOMETRIC_SUFFIXES, keep=jpeg)
+    paths = {**first.paths, **second.paths}
+    return ImageMatch(paths={n: paths[n] for n in names if n in paths},
+                      missing=[n for n in names if n not in paths],
+                      unused=first.unused + second.unused,
+                      ambiguous={**first.ambiguous, **second.ambiguous},
+                      image_dir=first.image_dir)
 
 
 def match_masks(network, mask_dir: str, exts=MASK_EXTS) -> ImageMatch:

@@ -30,6 +30,7 @@ from ..geometry import face_areas
 from ..images.files import find_image, match_radiometric
 from ..images.masks import apply_mask
 from ..outputs import check_new
+from ..radiometry import rjpeg
 from ..radiometry.rasters import read_radiometric
 from ..raycast import RayCaster
 from . import view_maps
@@ -54,6 +55,7 @@ from .projection import (
     FORMULA,
     ProjectionParams,
     ViewStats,
+    depth_map,
     fuse_steps,
     in_visit_order,
     reference_gsd,
@@ -86,6 +88,8 @@ class TexturingOptions:
     #                                atlas does not fit in memory whole,
     # addon.texturing.atlas.plan_tiles)
     harmonise: HarmoniseOptions | None = None   # per-image offsets before fusion (opt-in)
+    dji_sdk: str | None = None          # DJI Thermal SDK folder (DJI R-JPEGs)
+    model_distance: bool = True         # FLIR R-JPEGs: the air path per pixel from the mesh
 
 
 @dataclass
@@ -351,6 +355,8 @@ def _run_steps(network, V, F, image_dir, options, exr_path, overwrite, log, jobs
         jobs.append(job.prefetch)
     yield from _read_images(job, t0)
     _make_atlas(job)
+    if job.opt.model_distance:
+        _model_distances(job)
     if job.opt.harmonise is not None:
         yield from _harmonise(job)
     yield from _fuse_tiles(job)
@@ -376,9 +382,11 @@ def _check_input(job: _Job, exr_path, overwrite) -> None:
     if exr_path:
         check_new(exr_path, overwrite, folder=False)
     network = job.network
-    match = job.match = match_radiometric(network, job.image_dir)
+    match = job.match = match_radiometric(network, job.image_dir,
+                                          jpeg=lambda p: rjpeg.probe(p).kind is not None)
     if not match.paths:
-        raise SurveyError("no radiometric TIFF in this folder matches a camera of the survey "
+        raise SurveyError("no radiometric TIFF or JPEG in this folder matches a camera of the "
+                          "survey "
                           f"({len(network.views)} cameras, e.g. '{network.views[0].name}').",
                           job.image_dir, hint="Give the folder with the survey's radiometric "
                                               "TIFFs (named like the images the survey used), "
@@ -410,7 +418,8 @@ def _read_images(job: _Job, t0: float):
         img = read_radiometric(path, units=opt.units, scale=opt.scale, offset=opt.offset,
                                valid_range=opt.valid_range,
                                mask_path=_mask_for(opt.mask_dir, view),
-                               expected_size=(view.camera.width, view.camera.height))
+                               expected_size=(view.camera.width, view.camera.height),
+                               dji_sdk=opt.dji_sdk)
         celsius, n_cut = (apply_mask(img.celsius, opt.image_mask)
                           if opt.image_mask is not None else (img.celsius, 0))
         job.views.append(view)
@@ -419,6 +428,7 @@ def _read_images(job: _Job, t0: float):
         job.per_image[view.key] = {
             "file": path, "units": it.units, "scale": it.scale, "offset": it.offset,
             "units_source": it.source, "units_detail": it.detail, "units_rule": it.rule,
+            "units_parameters": getattr(it, "parameters", None),
             "masked_pixels": dict(img.n_masked),
             "image_mask": None if opt.image_mask is None
             else {**opt.image_mask.as_dict(), "removed_pixels": int(n_cut)},
@@ -461,6 +471,41 @@ def _make_atlas(job: _Job) -> None:
     job.tiles = tile_faces(atlas, job.tile_rows) if job.tile_rows else [None]
     if len(job.tiles) > 1:
         job.log(f"fusing in {len(job.tiles)} tiles of {job.tile_rows} atlas rows")
+
+
+#: Model distances (m) taken for a FLIR image's air path: a median outside is not a metric
+#: survey frame (or not this image's scene), and the file's object distance is kept.
+MODEL_DISTANCE_M = (0.05, 2000.0)
+
+
+def _model_distances(job: _Job) -> None:
+    """FLIR R-JPEGs converted again with each pixel's own camera-to-surface distance (the
+    ray to the mesh, metres) for the atmospheric transmission, instead of the one object
+    distance typed into the camera; pixels that see no surface keep the file's. The pixels
+    left out at reading stay out. Recorded per image ("air_path")."""
+    for k, view in enumerate(job.views):
+        entry = job.per_image[view.key]
+        if entry["units"] != "flir-rjpeg":
+            continue
+        img = rjpeg.read_flir(entry["file"])
+        D = depth_map(view, job.caster)
+        hit = np.isfinite(D)
+        file_d = float(img.params.object_distance_m)
+        med = float(np.median(D[hit])) if hit.any() else float("nan")
+        record = {"source": "file", "file_object_distance_m": file_d,
+                  "model_median_m": med if hit.any() else None,
+                  "pixels_from_model": 0}
+        if hit.any() and MODEL_DISTANCE_M[0] <= med <= MODEL_DISTANCE_M[1]:
+            dist = np.where(hit, D, file_d)
+            new = rjpeg.raw_to_celsius(img.raw, img.params, distance_m=dist)
+            old = job.images[k]
+            new = np.where(np.isnan(old), np.nan, new).astype(np.float32)
+            change = np.abs(new - old)
+            record.update(source="model", pixels_from_model=int(hit.sum()),
+                          max_change_K=float(np.nanmax(change)) if np.isfinite(change).any()
+                          else 0.0)
+            job.images[k] = new
+        entry["air_path"] = record
 
 
 def _sample_surface(job: _Job, limit: int) -> tuple[TexelSurface, int]:
