@@ -32,7 +32,7 @@ from ..addon.texturing.harmonise import HarmoniseOptions
 from ..addon.texturing.job import TexturingOptions
 from ..addon.texturing.projection import ProjectionParams
 from . import survey_scene, thermal_scene
-from .properties import kelvin_companion, prop_temperature
+from .properties import dji_sdk_folder, kelvin_companion, prop_temperature
 
 OVERWRITE_HINT = "Tick Overwrite or choose another output folder."
 
@@ -156,7 +156,8 @@ class _ProjectSettings:
             image_mask=MaskSpec(mode="threshold", threshold=self.mask_threshold)
             if self.use_image_mask else None,
             harmonise=None if self.harmonise == "NONE" else HarmoniseOptions(
-                mode=self.harmonise.lower(), reference=self.harmonise_reference or None))
+                mode=self.harmonise.lower(), reference=self.harmonise_reference or None),
+            dji_sdk=dji_sdk_folder(context))
         display = context.scene.thermal3d_display
         self._options = pipeline.JobOptions(texturing=opts, display=pipeline.Display(
             palette=display.palette, reverse=display.reverse))

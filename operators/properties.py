@@ -247,8 +247,34 @@ class Thermal3DRadiometrySettings(bpy.types.PropertyGroup):
     materials_index: IntProperty(description="The active entry of the material list")
 
 
+#: The extension's package ("bl_ext.<repository>.thermal3d", or a checkout's name).
+PACKAGE = __name__.rsplit(".", 2)[0]
+
+
+class Thermal3DPreferences(bpy.types.AddonPreferences):
+    """Edit > Preferences > Add-ons > Thermal 3D: where DJI's Thermal SDK is."""
+
+    bl_idname = PACKAGE
+
+    dji_sdk: StringProperty(
+        name="DJI Thermal SDK", subtype="DIR_PATH", default="",
+        description="Folder of DJI's Thermal SDK (dji_thermal_sdk_..., with utility/bin): "
+                    "needed to read DJI R-JPEGs (H20T, M30T, M3T, H30T); not shipped with "
+                    "Thermal 3D, as DJI's licence does not allow it")
+
+    def draw(self, context):
+        self.layout.prop(self, "dji_sdk")
+
+
+def dji_sdk_folder(context) -> str | None:
+    """The DJI Thermal SDK folder set in the preferences (absolute), or None."""
+    addon = context.preferences.addons.get(PACKAGE)
+    path = getattr(getattr(addon, "preferences", None), "dji_sdk", "") if addon else ""
+    return bpy.path.abspath(path) if path else None
+
+
 classes = (Thermal3DDisplaySettings, Thermal3DRegion, Thermal3DMaterialEmissivity,
-           Thermal3DRadiometrySettings)
+           Thermal3DRadiometrySettings, Thermal3DPreferences)
 
 
 def register():

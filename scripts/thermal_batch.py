@@ -220,6 +220,9 @@ def _projection_args(ap: argparse.ArgumentParser) -> None:
     t.add_argument("--max-views", type=_views, default=16,
                    help="per texel, fuse at most this many views: the best-ranked for its "
                         "face that pass every test (default 16; 0 = every view)")
+    t.add_argument("--dji-sdk", metavar="DIR",
+                   help="DJI Thermal SDK folder (dji_thermal_sdk_..., with utility/bin): reads "
+                        "DJI R-JPEGs (H20T, M30T, M3T, H30T) through its dji_irp")
     t.add_argument("--harmonise", choices=["none", "offsets", "gains"], default="none",
                    help="estimate one offset per image (gains: and a gain) from where the "
                         "images overlap and apply it before fusion (camera drift); recorded "
@@ -547,7 +550,7 @@ def _job_options(t3d, args):
         image_mask=spec, units=args.units, scale=args.scale, offset=args.offset,
         valid_range=tuple(args.valid_range) if args.valid_range else (None, None),
         mask_dir=args.masks, texture_size=args.texture_size, texel_size=args.texel_size,
-        params=params, harmonise=harmonise)
+        params=params, harmonise=harmonise, dji_sdk=args.dji_sdk)
     correction = None
     if args.emissivity is not None or args.materials is not None:
         correction = t3d.pipeline.Correction(

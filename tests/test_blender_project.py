@@ -534,3 +534,24 @@ def test_a_saved_blend_travels_with_its_output_folder(blank, small_survey, tmp_p
     assert bpy.ops.thermal3d.set_range(mode="PERCENTILE") == {"FINISHED"}
     s = bpy.context.scene.thermal3d_display
     assert s.range_min == pytest.approx(np.nanpercentile(T, 2), abs=0.01)
+
+
+def test_dji_sdk_folder_from_the_preferences(blank, ext, tmp_path):
+    """Edit > Preferences > Thermal 3D holds the DJI Thermal SDK folder the projection passes
+    on (DJI R-JPEGs); unset, none is passed and a DJI R-JPEG is refused naming the setting."""
+    import importlib
+
+    from addon.errors import SurveyError
+    from addon.radiometry.rasters import read_radiometric
+    from helpers.env import SHARED
+
+    bpy = blank
+    props = importlib.import_module(ext.__name__ + ".operators.properties")
+    prefs = bpy.context.preferences.addons[ext.__name__].preferences
+    assert props.dji_sdk_folder(bpy.context) is None
+    prefs.dji_sdk = str(tmp_path)
+    assert props.dji_sdk_folder(bpy.context) == str(tmp_path)
+    prefs.dji_sdk = ""
+    with pytest.raises(SurveyError) as e:
+        read_radiometric(os.path.join(SHARED, "data", "rjpeg-samples", "DJI_H20T.jpg"))
+    assert "--dji-sdk" in str(e.value) and "preferences" in str(e.value).lower()
