@@ -56,3 +56,76 @@ def tiff_claiming(path, width: int, height: int) -> str:
             f.seek(where[code])
             f.write(struct.pack("<I", value))
     return str(path)
+
+
+def thermal_tiff_with_exif(path, raw, big_endian: bool = False, make: bytes = b"TestCam",
+                           model: bytes = b"IR 640", dto: bytes = b"2024:03:01 12:34:56",
+                           subsec: bytes = b"250", focal=(13000, 1000),
+                           focal_plane=((640000, 1088), (512000, 870), 3),
+                           gps=((48, 1), (51, 1), (2430, 100), b"N", (2, 1), (21, 1),
+                                (780, 100), b"E", (3512, 10))) -> str:
+    """A uint16 single-strip TIFF of ``raw`` written byte by byte (not by the code under
+    test) whose IFD0 has Make, Model, an Exif IFD (DateTimeOriginal, SubSecTimeOriginal,
+    FocalLength, FocalPlaneX/YResolution and unit) and a GPS IFD (version, latitude 48° 51'
+    24.30" N, longitude 2° 21' 7.80" E, altitude 351.2 m above sea level), in either byte
+    order."""
+    import numpy as np
+
+    bo = ">" if big_endian else "<"
+    raw = np.asarray(raw, dtype=bo + "u2")
+    h, w = raw.shape
+    pixels = raw.tobytes()
+
+    def ascii_(text):
+        return (2, len(text) + 1, text + b"\x00")
+
+    def rationals(*pairs):
+        return (5, len(pairs), b"".join(struct.pack(bo + "II", *p) for p in pairs))
+
+    def short(v):
+        return (3, 1, struct.pack(bo + "H", v))
+
+    def long_(v):
+        return (4, 1, struct.pack(bo + "I", v))
+
+    (lat_d, lat_m, lat_s, lat_ref, lon_d, lon_m, lon_s, lon_ref, alt) = gps
+    exif = {36867: ascii_(dto), 37521: ascii_(subsec), 37386: rationals(focal),
+            41486: rationals(focal_plane[0]), 41487: rationals(focal_plane[1]),
+            41488: short(focal_plane[2])}
+    gps_ifd = {0: (1, 4, b"\x02\x03\x00\x00"), 1: ascii_(lat_ref),
+               2: rationals(lat_d, lat_m, lat_s), 3: ascii_(lon_ref),
+               4: rationals(lon_d, lon_m, lon_s), 5: (1, 1, b"\x00"), 6: rationals(alt)}
+    ifd0 = {256: long_(w), 257: long_(h), 258: short(16), 259: short(1), 262: short(1),
+            271: ascii_(make), 272: ascii_(model), 273: long_(0), 277: short(1),
+            278: long_(h), 279: long_(len(pixels)), 34665: long_(0), 34853: long_(0)}
+
+    def ifd_size(d):
+        return 2 + 12 * len(d) + 4 + sum(len(v[2]) + len(v[2]) % 2 for v in d.values()
+                                         if len(v[2]) > 4)
+
+    off0 = 8
+    off_exif = off0 + ifd_size(ifd0)
+    off_gps = off_exif + ifd_size(exif)
+    off_pix = off_gps + ifd_size(gps_ifd)
+    ifd0[273] = long_(off_pix)
+    ifd0[34665] = long_(off_exif)
+    ifd0[34853] = long_(off_gps)
+
+    def ifd(d, at):
+        head, extra = struct.pack(bo + "H", len(d)), b""
+        data_at = at + 2 + 12 * len(d) + 4
+        for tag in sorted(d):
+            typ, count, value = d[tag]
+            head += struct.pack(bo + "HHI", tag, typ, count)
+            if len(value) <= 4:
+                head += value.ljust(4, b"\x00")
+            else:
+                head += struct.pack(bo + "I", data_at + len(extra))
+                extra += value + b"\x00" * (len(value) % 2)
+        return head + b"\x00" * 4 + extra
+
+    blob = ((b"MM" if big_endian else b"II") + struct.pack(bo + "HI", 42, off0)
+            + ifd(ifd0, off0) + ifd(exif, off_exif) + ifd(gps_ifd, off_gps) + pixels)
+    with open(path, "wb") as f:
+        f.write(blob)
+    return str(path)
