@@ -4,6 +4,7 @@ share (survey_scene: surveys and cameras; thermal_scene: thermal objects, images
 display_scene: the display settings in the materials' nodes; gltf_export: the glTF hook)."""
 
 from . import (
+    convert_images,
     deliver,
     display,
     import_survey,
@@ -18,7 +19,7 @@ from . import (
 
 # the settings first: the panels (registered after the operators) draw them
 _modules = (properties, import_survey, rig, project, inspect, validation, radiometry, probe,
-            display, deliver)
+            display, deliver, convert_images)
 
 
 def register():

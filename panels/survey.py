@@ -27,6 +27,8 @@ class THERMAL3D_PT_survey(bpy.types.Panel):
         col.operator("thermal3d.import_mesh", text="Import Mesh", icon="MESH_DATA")
         col.operator("thermal3d.derive_rig_cameras", text="Thermal Cameras from Rig",
                      icon="CON_CHILDOF")
+        col.operator("thermal3d.convert_images", text="Convert Thermal Images",
+                     icon="IMAGE_DATA")
         surveys = [c for c in bpy.data.collections if survey_scene.SURVEY_PROP in c]
         if not surveys:
             layout.label(text="No survey in this file yet.", icon="INFO")

@@ -429,3 +429,34 @@ def test_script_exit_status_and_messages(tmp_path):
     assert r.returncode == 0 and os.listdir(tmp_path / "out2" / "sfm") == ["float.jpg"]
     r = _script(src["centik"], "--out", tmp_path / "o3", "--scale", "0.01")
     assert r.returncode == 2 and "--scale was given without --offset" in r.stderr
+
+
+# ------------------------------------------------------------------------ Blender
+
+
+@pytest.mark.blender
+def test_convert_images_operator(blank, tmp_path):
+    from helpers.recording_layout import FakePanel
+
+    bpy = blank
+    src = write_sources(tmp_path / "in")
+    out = tmp_path / "out"
+    assert bpy.ops.thermal3d.convert_images(
+        directory=str(tmp_path / "in"), files=[{"name": "wiris.tiff"}, {"name": "rgb.tiff"}],
+        output_dir=str(out), sfm=True) == {"FINISHED"}
+    assert sorted(os.listdir(out)) == ["sfm", "wiris.tiff"]
+    assert os.listdir(out / "sfm") == ["wiris.jpg"]
+    assert same(read_radiometric(out / "wiris.tiff").celsius,
+                read_radiometric(src["wiris"]).celsius)
+    # a whole folder into the default folder beside it; existing outputs are refused
+    assert bpy.ops.thermal3d.convert_images(directory=str(tmp_path / "in")) == {"FINISHED"}
+    assert sorted(os.listdir(tmp_path / "in" / "converted")) == \
+        ["centik.tiff", "float.tiff", "wiris.tiff"]
+    with pytest.raises(RuntimeError, match="already exists.*Tick Overwrite"):
+        bpy.ops.thermal3d.convert_images(directory=str(tmp_path / "in"))
+    with pytest.raises(RuntimeError, match="Converted 0 of 1 images.*1 failed: rgb.tiff"):
+        bpy.ops.thermal3d.convert_images(directory=str(tmp_path / "in"),
+                                         files=[{"name": "rgb.tiff"}], output_dir=str(out))
+    panel = FakePanel()
+    bpy.types.THERMAL3D_PT_survey.draw(panel, bpy.context)
+    assert "thermal3d.convert_images" in panel.layout.operators()
