@@ -425,3 +425,13 @@ def test_rig_file_bad_json_and_missing_file(tmp_path):
     assert e.value.line == 3
     with pytest.raises(SurveyError, match="does not exist"):
         read_rig(tmp_path / "nope.json")
+
+
+def test_exif_subseconds_as_a_fraction():
+    """EXIF SubSecTime holds the digits after the decimal point ("05" = 0.05 s); Workswell
+    writes a fraction ("769/1000" = 0.769 s), read as such (not as 0.7691 s)."""
+    from addon.cameras.rig import exif_time
+    from helpers.env import dunr
+
+    t = exif_time(dunr("tir", "22-18-41-880-radiometric.tiff"))
+    assert (t.hour, t.minute, t.second, t.microsecond) == (22, 18, 41, 769000)

@@ -434,9 +434,14 @@ _EXIF_CODES = {"datetimeoriginal": 36867, "subsectimeoriginal": 37521,
 
 def _parse_exif_datetime(text: str, subsec: str | None, offset: str | None) -> datetime:
     dt = datetime.strptime(text.strip("\x00 ")[:19], "%Y:%m:%d %H:%M:%S")
-    digits = "".join(c for c in (subsec or "") if c.isdigit())
-    if digits:
-        dt = dt.replace(microsecond=int((digits + "000000")[:6]))
+    sub = (subsec or "").strip("\x00 ")
+    num, _, den = sub.partition("/")          # Workswell writes a fraction: "769/1000"
+    num = "".join(c for c in num if c.isdigit())
+    den = "".join(c for c in den if c.isdigit())
+    if num and den and int(den) > 0:
+        dt = dt.replace(microsecond=min(int(round(int(num) / int(den) * 1e6)), 999999))
+    elif num:                                 # EXIF: the digits after the decimal point
+        dt = dt.replace(microsecond=int((num + "000000")[:6]))
     if offset and offset.strip("\x00 "):
         dt = dt.replace(tzinfo=datetime.strptime(offset.strip("\x00 "), "%z").tzinfo)
     return dt
