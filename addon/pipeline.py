@@ -22,8 +22,9 @@ import numpy as np
 
 from . import limits
 from .delivery import orthophoto, pointcloud, viewer
-from .display import colorbar, palettes
+from .display import colorbar, palettes, units
 from .errors import SurveyError
+from .inspection import alarms as alarm_rules
 from .inspection import roi as roi_files
 from .inspection import tasks, validation
 from .outputs import OVERWRITE_HINT, check_new
@@ -103,16 +104,28 @@ class Correction:
 class Display:
     """The palette and the display range: the 2-98 % percentiles of the shown temperatures
     ("percentile"), the mean of the images' own minima and maxima ("images"), or ``range``
-    (°C) given ("manual"; the default when a range is given)."""
+    (°C) given ("manual"; the default when a range is given). Over the palette: isotherm
+    ``bands`` (palettes.IsothermBand, the rest grey or in the palette) and building-audit
+    ``alarms`` (inspection.alarms); ``units``: the legend's unit, "C", "K" or "F" (the
+    temperatures stay °C)."""
 
     palette: str = "iron"
     reverse: bool = False
     range_mode: str | None = None
     range: tuple | None = None
+    bands: list = field(default_factory=list)
+    rest: str = "palette"
+    alarms: list = field(default_factory=list)
+    units: str = "C"
 
     @property
     def mode(self) -> str:
         return self.range_mode or ("manual" if self.range else "percentile")
+
+    def rules(self) -> alarm_rules.ColourRules:
+        """What is drawn over the palette (colorize_ex, the legend) and the labels' unit."""
+        return alarm_rules.ColourRules(bands=list(self.bands), rest=self.rest,
+                                       alarms=list(self.alarms), units=self.units)
 
 
 @dataclass
@@ -164,6 +177,7 @@ class JobOptions:
                               hint="Choose one of " + ", ".join(RANGE_MODES) + ".")
         if self.display.mode == "manual" and not self.display.range:
             raise SurveyError("--range-mode manual needs --range MIN MAX.")
+        self._check_rules()
         c = self.correction
         if c is not None:
             if c.reflected_C is None:
@@ -173,6 +187,20 @@ class JobOptions:
             if c.view_angle_model not in ANGLE_MODELS:
                 raise SurveyError(f"unknown view-angle model '{c.view_angle_model}'.",
                                   hint="Choose fresnel or glass-table.")
+
+    def _check_rules(self) -> None:
+        """The isotherm bands and alarms the model's material can show, and the unit."""
+        d = self.display
+        if len(d.bands) > palettes.MAX_BANDS:
+            raise SurveyError(f"{len(d.bands)} isotherm bands: the model shows at most "
+                              f"{palettes.MAX_BANDS}.", hint="Give fewer --isotherm bands.")
+        if len(d.alarms) > alarm_rules.MAX_ALARMS:
+            raise SurveyError(f"{len(d.alarms)} alarms: the model shows at most "
+                              f"{alarm_rules.MAX_ALARMS}.", hint="Give fewer --alarm flags.")
+        try:
+            units.unit_key(d.units)
+        except ValueError as e:
+            raise SurveyError(f"{e}.", hint="--display-units C, K or F.") from None
 
     def _check_numbers(self, names) -> None:
         """Every numeric option against its range (addon.limits)."""
@@ -241,6 +269,9 @@ class JobResult:
     range_mode: str
     rois: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
+    #: alarm_rules.rule_areas of the shown temperatures (None: no bands or alarms, or the
+    #: texels were not whole)
+    areas: dict | None = None
 
 
 def refuse_existing(out: str, options: JobOptions, overwrite: bool,
@@ -300,12 +331,18 @@ def job_steps(network, V, F, image_dir: str, options: JobOptions, face_materials
                                else result.channels["T"], result.report["images"],
                                shift=float(np.nanmedian(T_show - fusion.T))
                                if record is not None else 0.0)
-    stats = []
+    stats, areas = [], None
+    d = opt.display
     if opt.rois:
         stats = tasks.compute_rois(opt.rois, result.atlas, result.surface, T_show,
-                                   face_materials, opt.rois_source)
+                                   face_materials, opt.rois_source, bands=d.bands,
+                                   alarms=d.alarms)
+    if (d.bands or d.alarms) and T_show is not None:
+        areas = alarm_rules.rule_areas(T_show, roi_files.texel_areas(result.atlas,
+                                                                     result.surface),
+                                       d.bands, d.alarms)
     return JobResult(result, T_show, extra.get("T_corrected", result.channels["T"]), record,
-                     vmin, vmax, opt.display.mode, stats, timings)
+                     vmin, vmax, opt.display.mode, stats, timings, areas)
 
 
 def anchor_level(result, points: dict, V, F, max_distance: float = 0.05) -> dict:
@@ -465,7 +502,8 @@ def write_files(job: JobResult, out: str, options: JobOptions, overwrite: bool =
     d = options.display
     paths = {"colourbar": os.path.join(out, "colourbar.png")}
     colorbar.write_legend_png(paths["colourbar"], job.vmin, job.vmax, d.palette,
-                              reverse=d.reverse, overwrite=overwrite)
+                              reverse=d.reverse, overwrite=overwrite,
+                              **d.rules().legend_kwargs())
     if job.rois:
         paths["rois_csv"] = roi_files.write_regions_csv(os.path.join(out, "rois.csv"),
                                                         job.rois, overwrite=overwrite)
@@ -483,14 +521,37 @@ def report(job: JobResult, options: JobOptions, extra: dict | None = None) -> di
     front end's sections: outputs, survey date, markers, rig, validation, deliverables)."""
     d = options.display
     rep = dict(job.texturing.report)
+    u = units.unit_key(d.units)
     rep["display"] = {"palette": d.palette, "reverse": bool(d.reverse),
-                      "range_C": [job.vmin, job.vmax], "range_mode": job.range_mode}
+                      "range_C": [job.vmin, job.vmax], "range_mode": job.range_mode,
+                      "units": u, "units_label": units.unit_label(u),
+                      "range_in_units": [units.from_celsius(job.vmin, u),
+                                         units.from_celsius(job.vmax, u)]}
     rep["display_range_C"] = [job.vmin, job.vmax]
+    if d.bands or d.alarms:
+        rep.update(rule_report(d, job.areas))
     rep["radiometric_correction"] = job.correction
     if job.rois:
         rep["rois"] = [st.as_dict() for st in job.rois]
     rep.update(extra or {})
     return rep
+
+
+def rule_report(d: Display, areas: dict | None) -> dict:
+    """report.json's "isotherms" ({"rest", "bands": [...]}) and "alarms" ([...]): each
+    band's and alarm's definition and parameters (alarms: the dew point or the f_Rsi limit
+    temperature) with its area (m²) and share of the textured area with a temperature
+    (``share_of_m2``; all None when the texels were fused in tiles, not held whole)."""
+    rec = d.rules().record()
+    seen = (areas or {}).get("area_seen_m2")
+    for key, entries in (("isotherms", rec["isotherms"]["bands"]), ("alarms", rec["alarms"])):
+        names = alarm_rules.unique_names(e["name"] for e in entries)
+        for name, e in zip(names, entries):
+            got = (areas or {}).get(key, {}).get(name, {})
+            e.update(area_m2=got.get("area_m2"), share=got.get("share"), share_of_m2=seen)
+    return {"isotherms": {**rec["isotherms"], "precedence": "later bands over earlier "
+                          "ones; alarms over the bands"},
+            "alarms": rec["alarms"]}
 
 
 def write_report(path: str, rep: dict, overwrite: bool = False) -> str:

@@ -5,7 +5,9 @@
   drawing uses), so a draw handler only draws what it returns.
 * ``legend_image`` / ``write_legend_png``: an RGBA legend (bar, ticks, labels, units) drawn
   with cv2. cv2's Hershey fonts are ASCII only: the degree sign is drawn as a small circle,
-  any other non-ASCII character becomes ``?``.
+  any other non-ASCII character becomes ``?``. Its labels are in a display unit (°C, K or
+  °F, addon.display.units: the values are converted, the range stays °C) and its bar shows
+  the isotherm bands and alarms the model shows (palettes.apply_rules).
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ import numpy as np
 
 from ..formats.png import write_png
 from ..outputs import check_new
-from .palettes import palette_lut
+from .palettes import apply_rules, palette_lut
+from .units import from_celsius, unit_label
 
 _EPS = 1e-9
 
@@ -277,13 +280,33 @@ def legend_layout(width: int, height: int, title: str | None = None, units: str 
             "above_box": above_box, "below_box": below_box}
 
 
+def legend_ticks(vmin: float, vmax: float, units: str | None = "°C",
+                 max_ticks: int = 7) -> tuple[list[float], list[str], list[float]]:
+    """The legend's ticks for the range vmin..vmax (°C) labelled in ``units``: (values in
+    the unit, on a 1-2-5 step of the unit; their texts; their places on the bar, 0 at vmin
+    and 1 at vmax)."""
+    if units:
+        dmin, dmax = from_celsius(vmin, units), from_celsius(vmax, units)
+    else:
+        dmin, dmax = float(vmin), float(vmax)
+    ticks = nice_ticks(dmin, dmax, max_ticks)
+    step = tick_step(ticks)
+    fracs = [0.5 if dmax == dmin else (t - dmin) / (dmax - dmin) for t in ticks]
+    return ticks, [format_label(t, step) for t in ticks], fracs
+
+
 def legend_image(vmin: float, vmax: float, palette: str = "iron", width: int = 120,
-                 height: int = 600, units: str = "°C", title: str | None = None,
+                 height: int = 600, units: str | None = "°C", title: str | None = None,
                  reverse: bool = False, below=None, above=None, *, max_ticks: int = 7,
-                 background=(255, 255, 255, 255), foreground=(0, 0, 0, 255)) -> np.ndarray:
+                 background=(255, 255, 255, 255), foreground=(0, 0, 0, 255),
+                 bands=None, rest=None, alarms=None) -> np.ndarray:
     """(height, width, 4) uint8 RGBA legend: colour bar (vmax at the top), ticks, labels, units.
 
-    ``below`` / ``above`` (r, g, b) add swatches under / over the bar for out-of-range colours.
+    ``vmin`` / ``vmax`` are °C; ``units`` ("°C", "K", "°F", or "C", "K", "F"; None or "": no
+    unit line, °C values) is the unit of the labels: tick values are chosen and written in
+    it, at their places on the same bar. ``below`` / ``above`` (r, g, b) add swatches under /
+    over the bar for out-of-range colours. ``bands``, ``rest``, ``alarms``: the isotherm
+    bands and alarms of palettes.colorize_ex, drawn on the bar where their temperatures are.
     Pass ``background=(0, 0, 0, 0)`` for a transparent legend.
     """
     width, height = int(width), int(height)
@@ -294,16 +317,21 @@ def legend_image(vmin: float, vmax: float, palette: str = "iron", width: int = 1
         raise ValueError(f"bad legend range {vmin!r}..{vmax!r}: need finite vmin <= vmax")
     bg = tuple(int(c) for c in background)
     fg = tuple(int(c) for c in foreground)
+    label = unit_label(units) if units else None
     img = np.empty((height, width, 4), np.uint8)
     img[:] = bg
-    L = legend_layout(width, height, title, units, below, above)
+    L = legend_layout(width, height, title, label, below, above)
     x0, y0, x1, y1 = L["bar"]
     n = y1 - y0
     lut = palette_lut(palette, 256, reverse)
     # row r (0 = top) shows the value at the centre of that pixel row
     frac = 1.0 - (np.arange(n) + 0.5) / n
     idx = np.clip(np.round(frac * 255), 0, 255).astype(np.int64)
-    img[y0:y1, x0:x1, :3] = lut[idx][:, None, :]
+    colours = lut[idx]
+    if bands or alarms:
+        apply_rules(colours, vmin + frac * (vmax - vmin), vmin, vmax, bands=bands, rest=rest,
+                    alarms=alarms)
+    img[y0:y1, x0:x1, :3] = colours[:, None, :]
     img[y0:y1, x0:x1, 3] = 255
     for box, c in ((L["above_box"], above), (L["below_box"], below)):
         if box is not None:
@@ -313,9 +341,7 @@ def legend_image(vmin: float, vmax: float, palette: str = "iron", width: int = 1
             cv2.rectangle(img, (bx0, by0), (bx1 - 1, by1 - 1), fg, 1)
     cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), fg, 1)
 
-    ticks = nice_ticks(vmin, vmax, max_ticks)
-    step = tick_step(ticks)
-    texts = [format_label(t, step) for t in ticks]
+    ticks, texts, fracs = legend_ticks(vmin, vmax, units, max_ticks)
     tick_len = max(3, (x1 - x0) // 4)
     lx = x1 + tick_len + 3
     avail = width - lx - 2
@@ -323,8 +349,7 @@ def legend_image(vmin: float, vmax: float, palette: str = "iron", width: int = 1
     longest = max(texts, key=len) if texts else "0"
     while scale > 0.25 and text_size(longest, scale, thick)[0] > avail:
         scale -= 0.025
-    for t, s in zip(ticks, texts):
-        f = 0.5 if vmax == vmin else (t - vmin) / (vmax - vmin)
+    for f, s in zip(fracs, texts):
         y = int(round(y1 - f * n))
         y = min(max(y, y0), y1 - 1)
         cv2.line(img, (x1, y), (x1 + tick_len - 1, y), fg, 1)
@@ -333,7 +358,7 @@ def legend_image(vmin: float, vmax: float, palette: str = "iron", width: int = 1
     # header: title then units
     hs = 0.5
     y = L["pad"]
-    for line in (title, units):
+    for line in (title, label):
         if not line:
             continue
         s = hs

@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -210,48 +211,193 @@ def luminance(rgb: np.ndarray) -> np.ndarray:
     return rgb[..., 0] * 0.2126 + rgb[..., 1] * 0.7152 + rgb[..., 2] * 0.0722
 
 
+#: Named colours a user may give for an isotherm band or an alarm (sRGB 0..255); ``#RRGGBB``
+#: is accepted too (parse_colour).
+COLOUR_NAMES: dict[str, tuple[int, int, int]] = {
+    "red": (255, 0, 0), "green": (0, 255, 0), "blue": (0, 0, 255), "cyan": (0, 255, 255),
+    "magenta": (255, 0, 255), "yellow": (255, 255, 0), "white": (255, 255, 255),
+    "black": (0, 0, 0), "grey": (128, 128, 128), "gray": (128, 128, 128),
+    "orange": (255, 128, 0), "purple": (128, 0, 255), "pink": (255, 105, 180),
+    "lime": (128, 255, 0), "azure": (0, 128, 255), "brown": (139, 69, 19),
+}
+
+#: The most isotherm bands the Blender material evaluates live (one node chain each); the
+#: batch refuses more, so that model.blend shows what the GLB and the legend show.
+MAX_BANDS = 8
+#: Band kinds: T in [low, high], T >= low, T <= high (all inclusive).
+BAND_KINDS = ("between", "above", "below")
+
+
+def parse_colour(text) -> tuple[int, int, int]:
+    """(r, g, b) 0..255 of a colour name (COLOUR_NAMES, case-insensitive) or ``#RRGGBB``;
+    ValueError naming the choices otherwise."""
+    t = str(text).strip().lower()
+    if t in COLOUR_NAMES:
+        return COLOUR_NAMES[t]
+    if re.fullmatch(r"#[0-9a-f]{6}", t):
+        return tuple(int(t[i:i + 2], 16) for i in (1, 3, 5))
+    raise ValueError(f"'{text}' is not a colour: give #RRGGBB or one of "
+                     + ", ".join(sorted(k for k in COLOUR_NAMES if k != "gray")))
+
+
+def colour_hex(rgb) -> str:
+    """``#rrggbb`` of an (r, g, b) 0..255 colour."""
+    r, g, b = (int(v) for v in _rgb(rgb, "colour"))
+    return f"#{r:02x}{g:02x}{b:02x}"
+
+
+@dataclass
+class IsothermBand:
+    """One isotherm band: ``kind`` "between" (low <= T <= high), "above" (T >= low) or
+    "below" (T <= high), temperatures in °C, bounds inclusive; ``colour`` (r, g, b) 0..255.
+    A "between" band given its bounds the wrong way round takes them in order."""
+
+    kind: str
+    low: float | None = None
+    high: float | None = None
+    colour: tuple = (0, 255, 255)
+    name: str = ""
+
+    def __post_init__(self):
+        self.kind = str(self.kind).strip().lower()
+        if self.kind not in BAND_KINDS:
+            raise ValueError(f"isotherm kind must be one of {', '.join(BAND_KINDS)}, got "
+                             f"{self.kind!r}")
+        need = {"between": ("low", "high"), "above": ("low",), "below": ("high",)}[self.kind]
+        for k in ("low", "high"):
+            v = getattr(self, k)
+            if k not in need:
+                setattr(self, k, None)
+                continue
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                v = float("nan")
+            if not math.isfinite(v) or v <= -273.15:
+                raise ValueError(f"an isotherm '{self.kind}' band needs a finite {k} "
+                                 f"temperature above -273.15 °C, got {getattr(self, k)!r}")
+            setattr(self, k, v)
+        if self.kind == "between" and self.high < self.low:
+            self.low, self.high = self.high, self.low
+        self.colour = tuple(int(c) for c in _rgb(self.colour, "isotherm colour"))
+        if not self.name:
+            self.name = self.label()
+
+    def label(self) -> str:
+        """"15-20 °C", "above 25 °C", "below 10 °C"."""
+        if self.kind == "between":
+            return f"{self.low:g}-{self.high:g} °C"
+        if self.kind == "above":
+            return f"above {self.low:g} °C"
+        return f"below {self.high:g} °C"
+
+    def interval(self) -> tuple[float, float]:
+        """(lo, hi) °C of the band, -inf / inf for an open end."""
+        return (-math.inf if self.low is None else self.low,
+                math.inf if self.high is None else self.high)
+
+    def mask(self, T) -> np.ndarray:
+        """bool mask of the finite temperatures in the band."""
+        T = np.asarray(T, dtype=np.float64)
+        lo, hi = self.interval()
+        with np.errstate(invalid="ignore"):
+            return np.isfinite(T) & (T >= lo) & (T <= hi)
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "kind": self.kind, "low_C": self.low, "high_C": self.high,
+                "colour": colour_hex(self.colour)}
+
+    @classmethod
+    def from_dict(cls, d) -> "IsothermBand":
+        if isinstance(d, IsothermBand):
+            return d
+        if not isinstance(d, dict):
+            raise ValueError(f"an isotherm band must be a mapping, got {d!r}")
+        colour = d.get("colour", d.get("color", (0, 255, 255)))
+        if isinstance(colour, str):
+            colour = parse_colour(colour)
+        return cls(d.get("kind", "between"), d.get("low_C", d.get("low")),
+                   d.get("high_C", d.get("high")), colour, d.get("name", ""))
+
+
+def _rest(rest) -> str:
+    rest = "palette" if rest is None else str(rest).lower()
+    if rest == "gray":
+        rest = "grey"
+    if rest not in ("grey", "palette"):
+        raise ValueError(f"isotherm rest must be 'grey' or 'palette', got {rest!r}")
+    return rest
+
+
+def grey_of(rgb: np.ndarray) -> np.ndarray:
+    """(..., 3) uint8: each colour's Rec. 709 luma (on the sRGB values) as a grey."""
+    g = np.round(luminance(rgb)).clip(0, 255).astype(np.uint8)
+    return np.repeat(g[..., None], 3, axis=-1)
+
+
+def apply_rules(out: np.ndarray, T, vmin: float, vmax: float, below=None, above=None,
+                bands=(), rest=None, alarms=()) -> np.ndarray:
+    """The colour rules of colorize_ex on palette colours ``out`` (..., 3) uint8 of the
+    temperatures T (modified in place and returned); the legend and the viewport colour bar
+    apply them to their own bars."""
+    T = np.asarray(T, dtype=np.float64)
+    finite = np.isfinite(T)
+    bands = [IsothermBand.from_dict(b) for b in (bands or ())]
+    if bands and _rest(rest) == "grey":
+        out[...] = grey_of(out)
+    inband = np.zeros(T.shape, dtype=bool)
+    masks = []
+    for b in bands:
+        m = b.mask(T)
+        masks.append((m, np.asarray(b.colour, np.uint8)))
+        inband |= m
+    with np.errstate(invalid="ignore"):
+        if below is not None:
+            out[finite & (T < vmin) & ~inband] = _rgb(below, "below")
+        if above is not None:
+            out[finite & (T > vmax) & ~inband] = _rgb(above, "above")
+    for m, c in masks:                     # later bands over earlier ones
+        out[m] = c
+    for a in alarms or ():                 # alarms over the bands, later over earlier
+        m = np.asarray(a.mask(T), dtype=bool) & finite
+        out[m] = _rgb(a.colour, "alarm colour")
+    return out
+
+
 def colorize_ex(T: np.ndarray, vmin: float, vmax: float, name: str = "iron",
-                reverse: bool = False, below=None, above=None, isotherm=None) -> np.ndarray:
-    """(..., 3) uint8 sRGB for temperatures T (°C) with out-of-range colours and an isotherm.
+                reverse: bool = False, below=None, above=None, isotherm=None, *,
+                bands=None, rest=None, alarms=None) -> np.ndarray:
+    """(..., 3) uint8 sRGB for temperatures T (°C) with out-of-range colours, isotherm bands
+    and alarms.
 
     * ``below`` / ``above``: (r, g, b) for T < vmin / T > vmax; None clamps to the end colours.
-    * ``isotherm=(lo, hi, rgb, rest)``: T in [lo, hi] (inclusive) gets ``rgb``; the other
-      temperatures are drawn grey (``rest="grey"``: the luminance of their palette colour) or
-      in the palette (``rest="palette"``). ``below``/``above`` still mark out-of-range values
-      outside the band.
-    * Precedence: NaN/inf (-> NO_DATA_RGB) > isotherm band > below/above > palette / rest.
+    * ``bands``: IsothermBand (or their as_dict()) list: T in a band gets its colour; with
+      ``rest="grey"`` every other temperature is drawn grey (the luminance of its palette
+      colour), with ``rest="palette"`` (default) in the palette. ``below``/``above`` still
+      mark out-of-range values outside every band.
+    * ``isotherm=(lo, hi, rgb, rest)``: one "between" band (the single isotherm of earlier
+      versions; not together with ``bands``).
+    * ``alarms``: objects with ``mask(T)`` (bool) and ``colour`` (addon.inspection.alarms:
+      dew point, f_Rsi): where the mask holds, their colour.
+    * Precedence: NaN/inf (-> NO_DATA_RGB) > alarms (later over earlier) > bands (later over
+      earlier) > below/above > palette / rest.
     """
     T = np.asarray(T, dtype=np.float64)
     vmin, vmax = float(vmin), float(vmax)
     if not (math.isfinite(vmin) and math.isfinite(vmax)) or vmax < vmin:
         raise ValueError(f"bad colour range {vmin!r}..{vmax!r}: need finite vmin <= vmax")
-    out = colorize(T, vmin, vmax, name, reverse)
-    finite = np.isfinite(T)
-    band = np.zeros(T.shape, dtype=bool)
     if isotherm is not None:
+        if bands:
+            raise ValueError("give either isotherm (one band) or bands, not both")
         try:
             lo, hi, colour, rest = isotherm
         except (TypeError, ValueError):
             raise ValueError("isotherm must be (lo, hi, (r, g, b), 'grey' | 'palette')") from None
-        lo, hi = float(lo), float(hi)
-        if hi < lo:
-            lo, hi = hi, lo
-        rest = str(rest).lower()
-        if rest == "gray":
-            rest = "grey"
-        if rest not in ("grey", "palette"):
-            raise ValueError(f"isotherm rest must be 'grey' or 'palette', got {rest!r}")
-        if rest == "grey":
-            g = np.round(luminance(out)).clip(0, 255).astype(np.uint8)
-            out = np.repeat(g[..., None], 3, axis=-1)
-        band = finite & (T >= lo) & (T <= hi)
-    if below is not None:
-        out[finite & (T < vmin) & ~band] = _rgb(below, "below")
-    if above is not None:
-        out[finite & (T > vmax) & ~band] = _rgb(above, "above")
-    if isotherm is not None:
-        out[band] = _rgb(colour, "isotherm colour")
-    out[~finite] = NO_DATA_RGB
+        bands = [IsothermBand("between", lo, hi, colour)]
+    rest = _rest(rest)
+    out = colorize(T, vmin, vmax, name, reverse)
+    apply_rules(out, T, vmin, vmax, below, above, bands, rest, alarms)
+    out[~np.isfinite(T)] = NO_DATA_RGB
     return out
 
 

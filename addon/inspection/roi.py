@@ -30,6 +30,7 @@ from ..formats.png import rgb_of_bgr, write_png
 from ..geometry import face_areas
 from ..outputs import atomic_file, check_new, jsonable
 from ..raycast import RayCaster
+from .alarms import rule_areas
 
 __all__ = [
     "texel_areas", "RegionStats", "region_from_faces", "region_stats", "delta_t",
@@ -99,7 +100,9 @@ class RegionStats:
     ``area_m2``: the region's surface area; ``area_seen_m2``: the part with a finite
     temperature, over which min/max/mean/median/std and the shares are taken.
     ``share_above[limit]`` / ``share_below[limit]``: fraction of the seen area with
-    T > limit / T < limit.
+    T > limit / T < limit. ``isotherms`` / ``alarms``: {name: {"area_m2", "share"}} of each
+    isotherm band and building-audit alarm in the region (addon.inspection.alarms; the
+    share of the seen area), when asked for.
     """
 
     name: str
@@ -113,12 +116,17 @@ class RegionStats:
     std: float
     share_above: dict = field(default_factory=dict)
     share_below: dict = field(default_factory=dict)
+    isotherms: dict = field(default_factory=dict)
+    alarms: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
-        """Plain JSON-able dict; limits as strings (``"%g"``), NaN as None."""
+        """Plain JSON-able dict; limits as strings (``"%g"``), NaN as None; "isotherms" and
+        "alarms" only when the region has them."""
         def num(x):
-            x = float(x)
-            return x if math.isfinite(x) else None
+            x = None if x is None else float(x)
+            return x if x is not None and math.isfinite(x) else None
+        extra = {k: {n: {kk: num(vv) for kk, vv in e.items()} for n, e in v.items()}
+                 for k, v in (("isotherms", self.isotherms), ("alarms", self.alarms)) if v}
         return {
             "name": self.name, "n_texels": int(self.n_texels),
             "area_m2": num(self.area_m2), "area_seen_m2": num(self.area_seen_m2),
@@ -126,6 +134,7 @@ class RegionStats:
             "median": num(self.median), "std": num(self.std),
             "share_above": {f"{float(k):g}": num(v) for k, v in self.share_above.items()},
             "share_below": {f"{float(k):g}": num(v) for k, v in self.share_below.items()},
+            **extra,
         }
 
 
@@ -156,10 +165,13 @@ def _weighted_median(x, w):
     return float(xs[i])
 
 
-def region_stats(name, T, areas, mask, above=(), below=()) -> RegionStats:
+def region_stats(name, T, areas, mask, above=(), below=(), bands=(),
+                 alarms=()) -> RegionStats:
     """Statistics of ``T`` (K,) °C (NaN = unseen) over ``mask`` (K,) bool, weighted by
     ``areas`` (K,) m² (``texel_areas``). Median: the area-weighted median (the value where
-    the cumulative area reaches half). Std: area-weighted population standard deviation."""
+    the cumulative area reaches half). Std: area-weighted population standard deviation.
+    ``bands`` (palettes.IsothermBand) and ``alarms`` (alarms.DewPointAlarm, FrsiAlarm): the
+    area and share of each in the region."""
     T = np.asarray(T, dtype=np.float64).reshape(-1)
     a = np.asarray(areas, dtype=np.float64).reshape(-1)
     m = np.asarray(mask, dtype=bool).reshape(-1)
@@ -181,8 +193,12 @@ def region_stats(name, T, areas, mask, above=(), below=()) -> RegionStats:
         med = _weighted_median(t, w)
         sa = {float(x): float(w[t > float(x)].sum() / area_seen) for x in above}
         sb = {float(x): float(w[t < float(x)].sum() / area_seen) for x in below}
+    iso, alm = {}, {}
+    if bands or alarms:
+        ra = rule_areas(T, a, bands, alarms, m)
+        iso, alm = ra["isotherms"], ra["alarms"]
     return RegionStats(str(name), int(m.sum()), float(a[m].sum()), area_seen, mn, mx, mean,
-                       med, std, sa, sb)
+                       med, std, sa, sb, iso, alm)
 
 
 def delta_t(a: RegionStats, b: RegionStats) -> dict:
@@ -345,13 +361,17 @@ def _fmt(x):
 def write_regions_csv(path, stats_list, overwrite: bool = False) -> str:
     """One row per region: name, n_texels, area_m2, area_seen_m2, min_C, max_C, mean_C,
     median_C, std_C, then share_above_<limit>, share_below_<limit> columns (union of the
-    limits; empty where a region has no such limit or no seen area)."""
+    limits; empty where a region has no such limit or no seen area), then
+    "<band> area_m2" / "<band> share" of each isotherm band and alarm (union of the names)."""
     path = check_new(path, overwrite, "the file")
     above = sorted({float(k) for s in stats_list for k in s.share_above})
     below = sorted({float(k) for s in stats_list for k in s.share_below})
+    rules = [(kind, n) for kind in ("isotherms", "alarms")
+             for n in dict.fromkeys(n for s in stats_list for n in getattr(s, kind, {}) or {})]
     head = ["name", "n_texels", "area_m2", "area_seen_m2", "min_C", "max_C", "mean_C",
             "median_C", "std_C"] + [f"share_above_{x:g}" for x in above] \
-        + [f"share_below_{x:g}" for x in below]
+        + [f"share_below_{x:g}" for x in below] \
+        + [f"{n} {q}" for _, n in rules for q in ("area_m2", "share")]
     with atomic_file(path, "w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(head)
@@ -361,8 +381,15 @@ def write_regions_csv(path, stats_list, overwrite: bool = False) -> str:
             w.writerow([s.name, int(s.n_texels)] + [_fmt(v) for v in (
                 s.area_m2, s.area_seen_m2, s.min, s.max, s.mean, s.median, s.std)]
                 + [_fmt(sa[x]) if x in sa else "" for x in above]
-                + [_fmt(sb[x]) if x in sb else "" for x in below])
+                + [_fmt(sb[x]) if x in sb else "" for x in below]
+                + [_fmt(_rule(s, kind, n, q)) for kind, n in rules
+                   for q in ("area_m2", "share")])
     return path
+
+
+def _rule(s, kind, name, q) -> float:
+    v = (getattr(s, kind, {}) or {}).get(name, {}).get(q)
+    return float("nan") if v is None else v
 
 
 def write_regions_json(path, stats_list, metadata: dict | None = None,

@@ -195,8 +195,10 @@ def check_rois(spec: dict, n_faces: int, face_materials=None, path: str = "") ->
                           "The mesh has no materials: select the region by faces or range."))
 
 
-def compute_rois(spec: dict, atlas, surface, T, face_materials=None, path: str = "") -> list:
-    """RegionStats for every region of a load_rois() spec, on texel temperatures T (K,)."""
+def compute_rois(spec: dict, atlas, surface, T, face_materials=None, path: str = "",
+                 bands=(), alarms=()) -> list:
+    """RegionStats for every region of a load_rois() spec, on texel temperatures T (K,);
+    with the area and share of each isotherm band and alarm in each region."""
     areas = roi.texel_areas(atlas, surface)
     graph = None
     out = []
@@ -216,7 +218,7 @@ def compute_rois(spec: dict, atlas, surface, T, face_materials=None, path: str =
             lo, hi = r["range"]
             mask = roi.grow_region(atlas, surface, T, k, lo, hi, graph=graph)
         out.append(roi.region_stats(r["name"], T, areas, mask, above=spec["above"],
-                                    below=spec["below"]))
+                                    below=spec["below"], bands=bands, alarms=alarms))
     return out
 
 
