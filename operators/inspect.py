@@ -1,6 +1,6 @@
 """Regions of interest on a thermal texture object: add (selected faces, a material of the
 source mesh), remove, export CSV/JSON. Statistics from addon.inspection.roi (area from the 3D
-surface)."""
+surface; the area and share of each isotherm band and alarm of the Display settings)."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from ..addon.errors import SurveyError
 from ..addon.inspection import roi
 from ..addon.texturing.atlas import rasterize
 from . import thermal_scene
+from .display_scene import scene_rules
 from .properties import kelvin_companion, prop_temperature
 
 _thermal_object = thermal_scene.active_thermal_object
@@ -138,7 +139,9 @@ class THERMAL3D_OT_roi_add(bpy.types.Operator):
                 faces = np.unique(surface.face[mask])
             above = () if np.isnan(self.above) else (self.above,)
             below = () if np.isnan(self.below) else (self.below,)
-            st = roi.region_stats(self.name, T, areas, mask, above=above, below=below)
+            rules = scene_rules(context.scene.thermal3d_display, shown_only=False)
+            st = roi.region_stats(self.name, T, areas, mask, above=above, below=below,
+                                  bands=rules.bands, alarms=rules.alarms)
         except SurveyError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
@@ -217,11 +220,12 @@ class THERMAL3D_OT_roi_export(bpy.types.Operator, ExportHelper):
             roi.write_regions_csv(path, [_Stats(r) for r in rows])
             stats = [_Stats(r) for r in rows]
             deltas = [roi.delta_t(a, b) for i, a in enumerate(stats) for b in stats[i + 1:]]
+            s = context.scene.thermal3d_display
             roi.write_regions_json(os.path.splitext(path)[0] + ".json", stats,
-                                   {"display": {k: (v if isinstance(v, (int, float, str))
-                                                    else list(v))
-                                                for k, v in
-                                                context.scene.thermal3d_display.items()}},
+                                   {"display": {"palette": s.palette,
+                                                "reverse": bool(s.reverse),
+                                                "range_C": [s.range_min, s.range_max],
+                                                **scene_rules(s, shown_only=False).record()}},
                                    deltas=deltas)
         except SurveyError as e:
             self.report({"ERROR"}, str(e))

@@ -1,7 +1,7 @@
 """The scene's Thermal 3D settings (PropertyGroups, saved with the .blend): the display
-(palette, range, isotherms, colour bar), the regions of interest with their statistics, and
-the radiometric correction (emissivities, reflected temperature, atmosphere).
-Scene.thermal3d_display, .thermal3d_regions (+ _index), .thermal3d_radiometry.
+(palette, range, isotherm bands, building-audit alarms, colour bar), the regions of interest
+with their statistics, and the radiometric correction (emissivities, reflected temperature,
+atmosphere). Scene.thermal3d_display, .thermal3d_regions (+ _index), .thermal3d_radiometry.
 
 Temperatures are stored in °C (the .blend files and all the code read them so). Each absolute
 temperature X also has a companion X_K (for a name ending in _C: reflected_C → reflected_K)
@@ -26,6 +26,7 @@ from bpy.props import (
 )
 
 from ..addon.display.palettes import PALETTES
+from ..addon.inspection.alarms import MOULD_MARGIN_K
 from ..addon.radiometry.materials import PRESETS
 from .display_scene import apply_display
 
@@ -105,6 +106,110 @@ def _update(self, context):
     apply_display(self)
 
 
+def _update_item(self, context):
+    """An isotherm band or alarm changed: the display settings of its scene are applied."""
+    apply_display(self.id_data.thermal3d_display)
+
+
+_BAND_KINDS = [("BETWEEN", "Between", "From ≤ T ≤ To"), ("ABOVE", "Above", "T ≥ From"),
+               ("BELOW", "Below", "T ≤ To")]
+
+
+class Thermal3DIsothermBand(bpy.types.PropertyGroup):
+    """One isotherm band of the Display settings (drawn in the list's order: a later band
+    over an earlier one)."""
+
+    name: StringProperty(name="Name", default="Band", update=_update_item,
+                         description="Name of the band (its areas are reported under it)")
+    enabled: BoolProperty(name="Show", default=True, update=_update_item,
+                          description="Show this band on the model")
+    kind: EnumProperty(name="Kind", items=_BAND_KINDS, default="BETWEEN", update=_update_item,
+                       description="Temperatures between two limits, above one or below one")
+    low: FloatProperty(name="From °C", default=15.0, update=_update_item, precision=2,
+                       description="Lower limit of the band, inclusive (°C)")
+    high: FloatProperty(name="To °C", default=20.0, update=_update_item, precision=2,
+                        description="Upper limit of the band, inclusive (°C)")
+    low_K: kelvin_companion("low", "From °C", "Lower limit of the band, inclusive (°C)")
+    high_K: kelvin_companion("high", "To °C", "Upper limit of the band, inclusive (°C)")
+    color: FloatVectorProperty(name="Colour", subtype="COLOR_GAMMA", size=3, min=0, max=1,
+                               default=(0.0, 1.0, 1.0), update=_update_item,
+                               description="Colour of the band's temperatures")
+    area_m2: FloatProperty(name="Area (m²)", default=float("nan"),
+                           description="Surface area in the band (m²), from Compute Alarm "
+                                       "Areas")
+    share: FloatProperty(name="Share", default=float("nan"),
+                         description="Share of the textured surface with a temperature that "
+                                     "is in the band, from Compute Alarm Areas")
+    computed_for: StringProperty(description="The definition the area was computed for")
+
+
+def _margin_preset(self, context):
+    if self.margin_preset == "CONDENSATION":
+        self.margin = 0.0
+    elif self.margin_preset == "MOULD":
+        self.margin = MOULD_MARGIN_K
+
+
+class Thermal3DAlarm(bpy.types.PropertyGroup):
+    """One building-audit alarm of the Display settings: dew point (surfaces at or below the
+    air's dew point plus a margin) or f_Rsi (temperature factor below a threshold); drawn
+    over the isotherm bands, a later alarm over an earlier one."""
+
+    name: StringProperty(name="Name", default="Alarm", update=_update_item,
+                         description="Name of the alarm (its areas are reported under it)")
+    enabled: BoolProperty(name="Show", default=True, update=_update_item,
+                          description="Show this alarm on the model")
+    kind: EnumProperty(name="Kind", default="DEWPOINT", update=_update_item, items=[
+        ("DEWPOINT", "Dew Point", "Surfaces at or below the dew point of the room air plus a "
+                                  "margin (condensation, or mould risk with about 3 K)"),
+        ("FRSI", "f_Rsi", "Surfaces whose temperature factor (T − T_out) / (T_in − T_out) is "
+                          "below a threshold (insulation, thermal bridges)")],
+                       description="What the alarm marks")
+    air_C: FloatProperty(name="Air T (°C)", default=20.0, min=-45.0, max=60.0,
+                         update=_update_item,
+                         description="Temperature of the room air at the surfaces (°C)")
+    air_K: kelvin_companion("air_C", "Air T (°C)",
+                            "Temperature of the room air at the surfaces (°C)",
+                            min=-45.0, max=60.0)
+    humidity: FloatProperty(name="Humidity (%)", default=50.0, min=0.1, max=100.0,
+                            update=_update_item,
+                            description="Relative humidity of the room air (%)")
+    margin_preset: EnumProperty(name="Criterion", default="CONDENSATION",
+                                update=_margin_preset, items=[
+                                    ("CONDENSATION", "Condensation (0 K)",
+                                     "Surfaces at or below the dew point"),
+                                    ("MOULD", "Mould Risk (+3 K)",
+                                     "Surfaces within 3 K of the dew point: about 80 % "
+                                     "surface humidity, where mould can grow"),
+                                    ("CUSTOM", "Custom", "Type the margin")],
+                                description="Condensation (margin 0 K) or mould risk "
+                                            "(margin 3 K, about 80 % surface humidity)")
+    margin: FloatProperty(name="Margin (K)", default=0.0, min=0.0, max=50.0,
+                          update=_update_item,
+                          description="Surfaces up to this much above the dew point are marked "
+                                      "(K, a difference)")
+    inside_C: FloatProperty(name="Inside T (°C)", default=20.0, update=_update_item,
+                            description="Inside air temperature (°C)")
+    inside_K: kelvin_companion("inside_C", "Inside T (°C)", "Inside air temperature (°C)")
+    outside_C: FloatProperty(name="Outside T (°C)", default=-5.0, update=_update_item,
+                             description="Outside air temperature (°C)")
+    outside_K: kelvin_companion("outside_C", "Outside T (°C)", "Outside air temperature (°C)")
+    threshold: FloatProperty(name="Threshold", default=0.7, min=0.01, max=1.0, precision=2,
+                             update=_update_item,
+                             description="Surfaces with f_Rsi below this are marked (0.7: DIN "
+                                         "4108-2's minimum for thermal bridges)")
+    color: FloatVectorProperty(name="Colour", subtype="COLOR_GAMMA", size=3, min=0, max=1,
+                               default=(0.0, 0.5, 1.0), update=_update_item,
+                               description="Colour of the marked surfaces")
+    area_m2: FloatProperty(name="Area (m²)", default=float("nan"),
+                           description="Surface area marked by the alarm (m²), from Compute "
+                                       "Alarm Areas")
+    share: FloatProperty(name="Share", default=float("nan"),
+                         description="Share of the textured surface with a temperature that "
+                                     "the alarm marks, from Compute Alarm Areas")
+    computed_for: StringProperty(description="The definition the area was computed for")
+
+
 class Thermal3DDisplaySettings(bpy.types.PropertyGroup):
     palette: EnumProperty(name="Palette", items=_palette_items, update=_update,
                           description="Colour palette of the temperature display")
@@ -119,31 +224,33 @@ class Thermal3DDisplaySettings(bpy.types.PropertyGroup):
     range_max_K: kelvin_companion("range_max", "Max", "Temperature (°C) at the top of the palette")
     use_below: BoolProperty(name="Below Colour", default=False, update=_update,
                             description="Show temperatures below Min in their own colour")
-    below_color: FloatVectorProperty(name="Below", subtype="COLOR", size=3, min=0, max=1,
-                                     default=(0.0, 0.0, 0.0), update=_update,
+    below_color: FloatVectorProperty(name="Below", subtype="COLOR_GAMMA", size=3, min=0,
+                                     max=1, default=(0.0, 0.0, 0.0), update=_update,
                                      description="Colour of temperatures below the range")
     use_above: BoolProperty(name="Above Colour", default=False, update=_update,
                             description="Show temperatures above Max in their own colour")
-    above_color: FloatVectorProperty(name="Above", subtype="COLOR", size=3, min=0, max=1,
-                                     default=(1.0, 1.0, 1.0), update=_update,
+    above_color: FloatVectorProperty(name="Above", subtype="COLOR_GAMMA", size=3, min=0,
+                                     max=1, default=(1.0, 1.0, 1.0), update=_update,
                                      description="Colour of temperatures above the range")
-    use_isotherm: BoolProperty(name="Isotherm", default=False, update=_update,
-                               description="Highlight temperatures between two limits")
-    isotherm_min: FloatProperty(name="From °C", default=15.0, update=_update,
-                                description="Lower end of the isotherm band (°C)")
-    isotherm_max: FloatProperty(name="To °C", default=20.0, update=_update,
-                                description="Upper end of the isotherm band (°C)")
-    isotherm_min_K: kelvin_companion("isotherm_min", "From °C",
-                                     "Lower end of the isotherm band (°C)")
-    isotherm_max_K: kelvin_companion("isotherm_max", "To °C",
-                                     "Upper end of the isotherm band (°C)")
-    isotherm_color: FloatVectorProperty(name="Highlight", subtype="COLOR", size=3, min=0,
-                                        max=1, default=(0.0, 1.0, 1.0), update=_update,
-                                        description="Colour of the isotherm band")
+    # (earlier versions' single isotherm, use_isotherm / isotherm_min / isotherm_max /
+    # isotherm_color, becomes the first band when a .blend is loaded: display_scene)
+    use_isotherms: BoolProperty(name="Isotherms", default=False, update=_update,
+                                description="Highlight the temperatures of the isotherm bands")
+    isotherms: CollectionProperty(type=Thermal3DIsothermBand,
+                                  description="Isotherm bands, a later one drawn over an "
+                                              "earlier one")
+    isotherms_index: IntProperty(description="The active isotherm band")
     isotherm_rest: EnumProperty(name="Rest", default="GREY", update=_update,
                                 items=[("GREY", "Grey", "Everything else in grey"),
                                        ("PALETTE", "Palette", "Everything else in the palette")],
-                                description="How the temperatures outside the band are shown")
+                                description="How the temperatures outside the bands are shown")
+    alarms: CollectionProperty(type=Thermal3DAlarm,
+                               description="Building-audit alarms (dew point, f_Rsi), drawn "
+                                           "over the isotherm bands")
+    alarms_index: IntProperty(description="The active alarm")
+    areas_seen_m2: FloatProperty(name="Textured Area (m²)", default=float("nan"),
+                                 description="Surface with a temperature that the shares of "
+                                             "Compute Alarm Areas are of (m²)")
     show_colorbar: BoolProperty(name="Colour Bar", default=True,
                                 description="Show the colour bar in the 3D viewport")
     colorbar_position: EnumProperty(name="Position", default="right",
@@ -273,8 +380,8 @@ def dji_sdk_folder(context) -> str | None:
     return bpy.path.abspath(path) if path else None
 
 
-classes = (Thermal3DDisplaySettings, Thermal3DRegion, Thermal3DMaterialEmissivity,
-           Thermal3DRadiometrySettings, Thermal3DPreferences)
+classes = (Thermal3DIsothermBand, Thermal3DAlarm, Thermal3DDisplaySettings, Thermal3DRegion,
+           Thermal3DMaterialEmissivity, Thermal3DRadiometrySettings, Thermal3DPreferences)
 
 
 def register():

@@ -15,13 +15,17 @@ import bpy
 import numpy as np
 
 from ..addon.display.palettes import (
+    MAX_BANDS,
     NO_DATA_RGB,
     PALETTES,
+    grey_of,
     palette_lut,
     palette_name,
 )
+from ..addon.inspection.alarms import MAX_ALARMS
 from .display_scene import (
     LUT_SIZE,
+    colour_socket,
     apply_display,
     lut_coordinates,
     palette_image,
@@ -324,43 +328,90 @@ def _scaled(nt, name, a, factor):
     return n
 
 
-def _colour_rules(nt, T, palette_colour):
-    """Out-of-range colours and the isotherm band on top of the palette colour, as nodes whose
-    values operators.display_scene.apply_display sets (all off by default):
+def _band_chain(nt, prefix: str, T, colour_in):
+    """Nodes "<prefix> low/high/outside/inside/on/colour": ``colour_in``, or the chain's
+    colour where low <= T <= high (inclusive) while "<prefix> on" multiplies by 1; off (0)
+    by default. operators.display_scene sets the limits, the colour and "on"."""
+    under = _compare(nt, f"{prefix} low", "LESS_THAN", T, 0.0)        # 1 where T < low
+    over = _compare(nt, f"{prefix} high", "GREATER_THAN", T, 0.0)     # 1 where T > high
+    outside = nt.nodes.new("ShaderNodeMath")
+    outside.operation = "ADD"
+    outside.name = outside.label = f"{prefix} outside"
+    nt.links.new(under.outputs[0], outside.inputs[0])
+    nt.links.new(over.outputs[0], outside.inputs[1])
+    inside = _compare(nt, f"{prefix} inside", "LESS_THAN", outside.outputs[0], 0.5)
+    on = _scaled(nt, f"{prefix} on", inside.outputs[0], 0.0)
+    _, out = _mix(nt, f"{prefix} colour", on.outputs[0], colour_in, (0.0, 1.0, 1.0, 1.0))
+    return out
 
-    below (T < Min) -> 'Below colour', above (T > Max) -> 'Above colour'; with the isotherm,
-    T in [lo, hi] -> 'Isotherm colour' and the rest grey ('Isotherm rest' factor 1) or the
-    palette (0)."""
-    lt = _compare(nt, "Below test", "LESS_THAN", T, 0.0)
-    lt_on = _scaled(nt, "Below on", lt.outputs[0], 0.0)
-    c1, out1 = _mix(nt, "Below colour", lt_on.outputs[0], palette_colour, (0.0, 0.0, 0.0, 1.0))
-    gt = _compare(nt, "Above test", "GREATER_THAN", T, 0.0)
-    gt_on = _scaled(nt, "Above on", gt.outputs[0], 0.0)
-    c2, out2 = _mix(nt, "Above colour", gt_on.outputs[0], out1, (1.0, 1.0, 1.0, 1.0))
-    grey = nt.nodes.new("ShaderNodeRGBToBW")
-    grey.name = grey.label = "Isotherm grey"
-    nt.links.new(out2, grey.inputs[0])
+
+#: Prefixes of the nodes _colour_rules makes (and earlier versions' rules had).
+RULE_PREFIXES = ("Below ", "Above ", "Isotherm ", "Band ", "Alarm ")
+
+
+def _colour_rules(nt, T, palette_colour, grey_colour=None):
+    """Isotherm rest, out-of-range colours, isotherm bands and alarms on top of the palette
+    colour, as nodes whose values operators.display_scene.apply_display sets (all off by
+    default), in palettes.colorize_ex's order:
+
+    the palette colour, or its grey ("Isotherm rest" 1: ``grey_colour``, the "Palette grey"
+    table, else an RGB to BW of it); below (T < Min) -> 'Below colour', above (T > Max) ->
+    'Above colour'; bands "Band 1" .. "Band MAX_BANDS" (a later one over an earlier one),
+    then alarms "Alarm 1" .. "Alarm MAX_ALARMS", each an interval [low, high] of T with its
+    colour (_band_chain)."""
+    if grey_colour is None:
+        grey = nt.nodes.new("ShaderNodeRGBToBW")
+        grey.name = grey.label = "Isotherm grey"
+        nt.links.new(palette_colour, grey.inputs[0])
+        grey_colour = grey.outputs[0]
     rest_on = nt.nodes.new("ShaderNodeValue")
     rest_on.name = rest_on.label = "Isotherm rest"
     rest_on.outputs[0].default_value = 0.0
-    c3, out3 = _mix(nt, "Isotherm rest mix", rest_on.outputs[0], out2, grey.outputs[0])
-    lo = _compare(nt, "Isotherm low", "GREATER_THAN", T, 0.0)
-    hi = _compare(nt, "Isotherm high", "LESS_THAN", T, 0.0)
-    band = nt.nodes.new("ShaderNodeMath")
-    band.operation = "MULTIPLY"
-    band.name = band.label = "Isotherm band"
-    nt.links.new(lo.outputs[0], band.inputs[0])
-    nt.links.new(hi.outputs[0], band.inputs[1])
-    band_on = _scaled(nt, "Isotherm on", band.outputs[0], 0.0)
-    # the rest goes grey only while the isotherm is on
-    rest_gate = nt.nodes.new("ShaderNodeMath")
-    rest_gate.operation = "MULTIPLY"
-    rest_gate.name = rest_gate.label = "Isotherm rest gate"
-    nt.links.new(rest_on.outputs[0], rest_gate.inputs[0])
-    rest_gate.inputs[1].default_value = 0.0
-    nt.links.new(rest_gate.outputs[0], c3.inputs[0])
-    c4, out4 = _mix(nt, "Isotherm colour", band_on.outputs[0], out3, (0.0, 1.0, 1.0, 1.0))
-    return out4
+    _, shown = _mix(nt, "Isotherm rest mix", rest_on.outputs[0], palette_colour, grey_colour)
+    lt = _compare(nt, "Below test", "LESS_THAN", T, 0.0)
+    lt_on = _scaled(nt, "Below on", lt.outputs[0], 0.0)
+    _, shown = _mix(nt, "Below colour", lt_on.outputs[0], shown, (0.0, 0.0, 0.0, 1.0))
+    gt = _compare(nt, "Above test", "GREATER_THAN", T, 0.0)
+    gt_on = _scaled(nt, "Above on", gt.outputs[0], 0.0)
+    _, shown = _mix(nt, "Above colour", gt_on.outputs[0], shown, (1.0, 1.0, 1.0, 1.0))
+    for k in range(1, MAX_BANDS + 1):
+        shown = _band_chain(nt, f"Band {k}", T, shown)
+    for k in range(1, MAX_ALARMS + 1):
+        shown = _band_chain(nt, f"Alarm {k}", T, shown)
+    return shown
+
+
+def _grey_palette(nt, mat, palette_node, coordinate):
+    """The "Palette grey" table beside the palette's (the grey of each entry, as
+    palettes.colorize_ex draws the rest of isotherm bands), sampled at the same place."""
+    lut = np.empty((LUT_SIZE, 4), np.float32)
+    palette_node.image.pixels.foreach_get(lut.ravel())
+    grey = nt.nodes.new("ShaderNodeTexImage")
+    grey.name = grey.label = "Palette grey"
+    grey.image = palette_image(f"{mat.name} palette grey",
+                               grey_of(np.round(lut[:, :3] * 255).astype(np.uint8)))
+    grey.interpolation = "Closest"
+    grey.extension = "EXTEND"
+    nt.links.new(coordinate, grey.inputs["Vector"])
+    return grey
+
+
+def rebuild_rules(mat) -> None:
+    """Replace a material's colour rules by this version's (_colour_rules): a material made
+    by an earlier version (one isotherm, no bands or alarms) shows the Display settings'
+    bands and alarms after this. Its temperature, palette and output nodes are kept."""
+    nt = mat.node_tree
+    nodes = nt.nodes
+    for n in [n for n in nodes if n.name.startswith(RULE_PREFIXES)]:
+        nodes.remove(n)
+    pal = nodes["Palette"]
+    grey = nodes.get("Palette grey")
+    if grey is None and pal.type == "TEX_IMAGE" and pal.image is not None \
+            and pal.inputs["Vector"].links:
+        grey = _grey_palette(nt, mat, pal, pal.inputs["Vector"].links[0].from_socket)
+    shown = _colour_rules(nt, nodes["Temperature"].outputs["Color"], pal.outputs["Color"],
+                          grey.outputs["Color"] if grey is not None else None)
+    nt.links.new(shown, colour_socket(nodes["No data"]))
 
 
 def thermal_material(temperature: bpy.types.Image, vmin: float, vmax: float,
@@ -406,7 +457,9 @@ def thermal_material(temperature: bpy.types.Image, vmin: float, vmax: float,
     links.new(tex.outputs["Color"], rng.inputs["Value"])
     links.new(rng.outputs["Result"], uv.inputs["X"])
     links.new(uv.outputs["Vector"], lut.inputs["Vector"])
-    colour = _colour_rules(nt, tex.outputs["Color"], lut.outputs["Color"])
+    grey_lut = _grey_palette(nt, mat, lut, uv.outputs["Vector"])
+    colour = _colour_rules(nt, tex.outputs["Color"], lut.outputs["Color"],
+                           grey_lut.outputs["Color"])
     grey = (*srgb_to_linear(np.asarray(NO_DATA_RGB) / 255.0), 1.0)  # as colorize's no data
     nodata, shown = _mix(nt, "No data", tex.outputs["Alpha"], grey, colour)
     links.new(shown, emit.inputs["Color"])

@@ -70,6 +70,11 @@ class THERMAL3D_PT_inspect(bpy.types.Panel):
             box.label(text=f"{r.name} ({r.source})")
             box.label(text=f"min {r.min:.2f}  max {r.max:.2f}  median {r.median:.2f} °C")
             box.label(text=f"std {r.std:.2f} °C  area {r.area_m2:.2f} m²")
+            st = json.loads(r.stats_json) if r.stats_json else {}
+            for kind in ("isotherms", "alarms"):
+                for name, e in (st.get(kind) or {}).items():
+                    share = "" if e.get("share") is None else f" ({e['share'] * 100:.1f} %)"
+                    box.label(text=f"{name}: {e.get('area_m2') or 0.0:.2f} m²{share}")
             if len(sc.thermal3d_regions) > 1:
                 ref = sc.thermal3d_regions[0 if sc.thermal3d_regions_index else 1]
                 box.label(text=f"ΔT to {ref.name}: {r.mean - ref.mean:+.2f} °C (means)")

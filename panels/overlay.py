@@ -1,31 +1,44 @@
 """Viewport colour bar: a POST_PIXEL draw handler in the 3D viewport.
 
 Geometry and labels come from addon.display.colorbar.colorbar_geometry (tested without Blender);
-this module only draws them. Background mode has no GPU drawing: nothing is registered then.
+this module only draws them. Labels are in the scene's temperature unit (°C, K or °F); the bar
+shows the isotherm bands and alarms the model shows. Background mode has no GPU drawing:
+nothing is registered then.
 """
 
 from __future__ import annotations
 
 import bpy
+import numpy as np
 
 from ..addon.display.colorbar import colorbar_geometry
-from ..addon.display.palettes import palette_lut
-from ..operators.display_scene import thermal_materials
+from ..addon.display.palettes import apply_rules, palette_lut
+from ..addon.display.units import from_celsius, unit_label
+from ..operators.display_scene import scene_rules, thermal_materials
 
 _handle = None
-SEGMENTS = 64
+#: Quads along the bar: one per entry of the palette's table.
+SEGMENTS = 256
 
 
 def overlay_spec(scene, region_w: int, region_h: int) -> dict | None:
-    """What the overlay draws for a scene in a region: the geometry dict plus the palette's
-    colours along the bar; None when hidden or when there is no thermal material."""
+    """What the overlay draws for a scene in a region: the geometry dict (ticks in the
+    scene's temperature unit) plus the colours along the bar (the palette's, with the bands
+    and alarms); None when hidden or when there is no thermal material."""
     s = scene.thermal3d_display
     if not s.show_colorbar or not thermal_materials():
         return None
+    rules = scene_rules(s)
     geo = colorbar_geometry(region_w, region_h, position=s.colorbar_position,
-                            vmin=s.range_min, vmax=s.range_max)
-    geo["colors"] = palette_lut(s.palette, SEGMENTS, s.reverse) / 255.0
-    geo["title_text"] = "°C"
+                            vmin=from_celsius(s.range_min, rules.units),
+                            vmax=from_celsius(s.range_max, rules.units))
+    lut = palette_lut(s.palette, SEGMENTS, s.reverse)
+    if rules.bands or rules.alarms:
+        x = (np.arange(SEGMENTS) + 0.5) / SEGMENTS
+        apply_rules(lut, s.range_min + x * (s.range_max - s.range_min), s.range_min,
+                    s.range_max, bands=rules.bands, rest=rules.rest, alarms=rules.alarms)
+    geo["colors"] = lut / 255.0
+    geo["title_text"] = unit_label(rules.units)
     return geo
 
 

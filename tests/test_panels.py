@@ -92,8 +92,18 @@ def test_viewport_colorbar_spec_and_background_guard(blank):
     assert ov.overlay_spec(bpy.context.scene, 800, 600) is None  # no thermal material yet
     img = ts.float_image("T", np.full((4, 4), 20.0, np.float32))
     ts.sync_display(bpy.context.scene, ts.thermal_material(img, 10.0, 30.0), 10.0, 30.0)
+    units = bpy.context.scene.unit_settings
+    units.system, units.temperature_unit = "METRIC", "CELSIUS"
     spec = ov.overlay_spec(bpy.context.scene, 800, 600)
     assert spec["orientation"] == "vertical" and spec["texts"][0] == "10"
+    assert spec["title_text"] == "°C"
+    # the labels follow the scene's temperature unit; the bar is the same
+    units.temperature_unit = "KELVIN"
+    k = ov.overlay_spec(bpy.context.scene, 800, 600)
+    assert k["title_text"] == "K" and k["texts"][0] == "285" and k["bar"] == spec["bar"]
+    units.system, units.temperature_unit = "IMPERIAL", "FAHRENHEIT"
+    f = ov.overlay_spec(bpy.context.scene, 800, 600)
+    assert f["title_text"] == "°F" and f["texts"][0] == "50" and f["texts"][-1] == "80"
     x0, y0, x1, y1 = spec["bar"]
     assert 0 < x0 < x1 <= 800 and 0 < y0 < y1 <= 600
     np.testing.assert_allclose(spec["colors"][-1], palette_lut("iron", 64)[-1] / 255.0)
@@ -144,17 +154,19 @@ def test_isotherm_and_out_of_range_nodes_follow_the_settings(blank):
     mat = ts.thermal_material(img, 10.0, 30.0)
     ts.sync_display(bpy.context.scene, mat, 10.0, 30.0)
     n = mat.node_tree.nodes
-    assert n["Isotherm on"].inputs[1].default_value == 0.0  # off by default
+    assert n["Band 1 on"].inputs[1].default_value == 0.0  # off by default
+    assert n["Alarm 1 on"].inputs[1].default_value == 0.0
     assert n["Below on"].inputs[1].default_value == 0.0
     s = bpy.context.scene.thermal3d_display
-    s.use_isotherm = True
-    s.isotherm_min, s.isotherm_max = 18.0, 21.5
+    assert bpy.ops.thermal3d.isotherm_add() == {"FINISHED"}
+    assert s.use_isotherms
+    s.isotherms[0].low, s.isotherms[0].high = 18.0, 21.5
     s.use_below = True
     s.range_min = 12.0
-    assert n["Isotherm on"].inputs[1].default_value == 1.0
-    assert (n["Isotherm low"].inputs[1].default_value,
-            n["Isotherm high"].inputs[1].default_value) == (18.0, 21.5)
-    assert n["Isotherm rest gate"].inputs[1].default_value == 1.0
+    assert n["Band 1 on"].inputs[1].default_value == 1.0
+    assert (n["Band 1 low"].inputs[1].default_value,
+            n["Band 1 high"].inputs[1].default_value) == (18.0, 21.5)
+    assert n["Isotherm rest"].outputs[0].default_value == 1.0      # the rest grey
     assert n["Below on"].inputs[1].default_value == 1.0
     assert n["Below test"].inputs[1].default_value == 12.0
     # the chain really reaches the emission shader
@@ -162,6 +174,8 @@ def test_isotherm_and_out_of_range_nodes_follow_the_settings(blank):
     assert emit.inputs["Color"].links[0].from_node.name == "No data"
     nodata = emit.inputs["Color"].links[0].from_node
     assert nodata.inputs[0].links[0].from_socket.name == "Alpha"
+    last = [i for i in nodata.inputs if i.type == "RGBA"][1].links[0].from_node
+    assert last.name == "Alarm 4 colour"
 
 
 def test_range_lock_file_across_sessions_and_material_list(blank, tmp_path):

@@ -16,8 +16,11 @@ from helpers.recording_layout import FakePanel
 SCENE_TEMPERATURES = [
     ("Thermal3DDisplaySettings", "range_min", "range_min_K"),
     ("Thermal3DDisplaySettings", "range_max", "range_max_K"),
-    ("Thermal3DDisplaySettings", "isotherm_min", "isotherm_min_K"),
-    ("Thermal3DDisplaySettings", "isotherm_max", "isotherm_max_K"),
+    ("Thermal3DIsothermBand", "low", "low_K"),
+    ("Thermal3DIsothermBand", "high", "high_K"),
+    ("Thermal3DAlarm", "air_C", "air_K"),
+    ("Thermal3DAlarm", "inside_C", "inside_K"),
+    ("Thermal3DAlarm", "outside_C", "outside_K"),
     ("Thermal3DRegion", "mean", "mean_K"),
     ("Thermal3DRegion", "median", "median_K"),
     ("Thermal3DRegion", "min", "min_K"),
@@ -72,9 +75,18 @@ def test_companions_set_celsius_and_run_its_update(blank, ext, system, unit):
     rng = mat.node_tree.nodes["Range"]
     assert rng.inputs["From Min"].default_value == pytest.approx(26.85, abs=1e-4)
     assert rng.inputs["From Max"].default_value == pytest.approx(40.0, abs=1e-4)
-    s.use_isotherm = True
-    s.isotherm_min_K, s.isotherm_max_K = 290.15, 295.15
-    assert (s.isotherm_min, s.isotherm_max) == pytest.approx((17.0, 22.0), abs=1e-4)
+    s.use_isotherms = True
+    band = s.isotherms.add()
+    band.low_K, band.high_K = 290.15, 295.15
+    assert (band.low, band.high) == pytest.approx((17.0, 22.0), abs=1e-4)
+    assert mat.node_tree.nodes["Band 1 low"].inputs[1].default_value == pytest.approx(17.0,
+                                                                                      abs=1e-4)
+    alarm = s.alarms.add()
+    alarm.kind = "FRSI"
+    alarm.inside_K, alarm.outside_K = 293.15, 268.15
+    assert (alarm.inside_C, alarm.outside_C) == pytest.approx((20.0, -5.0), abs=1e-4)
+    assert mat.node_tree.nodes["Alarm 1 high"].inputs[1].default_value == pytest.approx(
+        12.5, abs=1e-3)
 
     rs = sc.thermal3d_radiometry
     rs.reflected_K, rs.image_reflected_K, rs.atmosphere_K = 253.15, 300.0, 278.15
@@ -113,7 +125,8 @@ def test_each_companion_is_its_celsius_property_in_kelvin(blank, ext):
             else:
                 assert abs(vk) > 1e30, (rna.identifier, c, lim)
     companions = {(rna.identifier, k) for rna, _, k in pairs}
-    for name in ("Thermal3DDisplaySettings", "Thermal3DRegion", "Thermal3DRadiometrySettings"):
+    for name in ("Thermal3DDisplaySettings", "Thermal3DIsothermBand", "Thermal3DAlarm",
+                 "Thermal3DRegion", "Thermal3DRadiometrySettings"):
         rna = getattr(props, name).bl_rna
         for ident, p in _float_props(rna).items():
             if p.unit == "TEMPERATURE":
@@ -174,17 +187,20 @@ class _Dialog(FakePanel):
 def test_panels_and_dialogs_draw_through_the_chooser(blank):
     bpy = blank
     sc = bpy.context.scene
-    sc.thermal3d_display.use_isotherm = True
+    sc.thermal3d_display.use_isotherms = True
+    sc.thermal3d_display.isotherms.add()
+    for kind in ("DEWPOINT", "FRSI"):
+        sc.thermal3d_display.alarms.add().kind = kind
     rs = sc.thermal3d_radiometry
     rs.use_image_reflected = rs.use_atmosphere = True
     wm = bpy.context.window_manager
     dialogs = {"THERMAL3D_OT_roi_add": wm.operator_properties_last("thermal3d.roi_add"),
                "THERMAL3D_OT_project": wm.operator_properties_last("thermal3d.project")}
     dialogs["THERMAL3D_OT_project"].use_valid_range = True
-    celsius = {"range_min", "range_max", "isotherm_min", "isotherm_max", "reflected_C",
+    celsius = {"range_min", "range_max", "low", "high", "air_C", "reflected_C",
                "image_reflected_C", "atmosphere_C", "low", "high", "above", "below",
                "valid_min", "valid_max"}
-    kelvin = {"range_min_K", "range_max_K", "isotherm_min_K", "isotherm_max_K", "reflected_K",
+    kelvin = {"range_min_K", "range_max_K", "low_K", "high_K", "air_K", "reflected_K",
               "image_reflected_K", "atmosphere_K", "low_K", "high_K", "above_K", "below_K",
               "valid_min_K", "valid_max_K"}
     for system, want, not_want in (("METRIC", kelvin, celsius), ("NONE", celsius, kelvin)):

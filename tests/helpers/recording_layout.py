@@ -31,6 +31,9 @@ class RecordingLayout:
     def label(self, text="", icon=None, **kw):
         self.log.append(("label", text))
 
+    def operator_menu_enum(self, idname, prop, text=None, icon=None, **kw):
+        self.log.append(("operator", idname, text))
+
     def menu(self, idname, text=None, **kw):
         self.log.append(("menu", idname, text))
 
