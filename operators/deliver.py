@@ -21,6 +21,7 @@ from .thermal_scene import (
     OVERWRITE_FILE_HINT,
     active_thermal_object,
     atlas_from_object,
+    exr_path,
     texture_of,
 )
 
@@ -31,14 +32,11 @@ def channels_of(obj) -> dict:
 
     chans = {"T": texture_of(obj)}
     mat = next((m for m in obj.data.materials if m and "thermal3d_palette" in m), None)
-    exr = None
-    if mat is not None:
-        for node in mat.node_tree.nodes:
-            img = getattr(node, "image", None)
-            if img is not None and img.filepath.lower().endswith(".exr"):
-                exr = bpy.path.abspath(img.filepath)
-                break
-    if exr and os.path.isfile(exr):
+    try:
+        exr = exr_path(mat)          # the projection's, recorded on the material
+    except SurveyError:
+        exr = None
+    if exr:
         data, _ = read_exr(exr)
         if data["T"].shape == chans["T"].shape:
             for name in ("n", "std"):

@@ -212,8 +212,8 @@ def relative_exr_paths(blend_path: str) -> int:
     changed = 0
     for mat in bpy.data.materials:
         stored = mat.get("thermal3d_exr")
-        if not stored:
-            continue
+        if not stored or (stored.startswith("//") and not bpy.data.filepath):
+            continue            # relative to a .blend not saved yet: set for the new one
         try:
             rel = os.path.relpath(bpy.path.abspath(stored), base)
         except ValueError:          # another drive (Windows)

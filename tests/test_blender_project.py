@@ -85,7 +85,8 @@ def test_operator_projects_active_mesh(blank, small_survey, tmp_path):
     nodes = mat.node_tree.nodes
     tex = nodes["Temperature"]
     assert tex.image.colorspace_settings.name == "Non-Color"
-    assert bpy.path.abspath(tex.image.filepath) == str(exr)
+    assert tex.image.packed_file is not None                  # the .blend holds them
+    assert mat["thermal3d_exr"] == str(exr)                   # and names its EXR
     ch, _ = read_exr(str(exr))
     T = ch["T"]
     lo, hi = mat["thermal3d_range"]
@@ -289,7 +290,10 @@ def test_batch_inspection_outputs(small_survey, tmp_path):
     assert json.loads(attrs["thermal3d:correction"])["emissivity"] == 0.93
     report = json.loads((out / "report.json").read_text())
     assert report["display"] == {"palette": "viridis", "reverse": False,
-                                 "range_C": [8.0, 26.0], "range_mode": "manual"}
+                                 "range_C": [8.0, 26.0], "range_mode": "manual",
+                                 "units": "C", "units_label": "°C",
+                                 "range_in_units": [8.0, 26.0]}
+    assert "isotherms" not in report and "alarms" not in report     # none asked for
     (roof_stats,) = report["rois"]
     assert roof_stats["name"] == "roof"
     assert abs(roof_stats["area_m2"] - 12.0 * 8.0) < 1e-6  # the roof's true area

@@ -186,12 +186,15 @@ def test_export_hook_of_the_installed_extension(blank, ext, job, tmp_path):
     after = (sorted(o.name for o in bpy.data.objects), sorted(m.name for m in bpy.data.materials),
              sorted(i.name for i in bpy.data.images))
     assert after == before and obj.name == "mesh thermal"
-    # a user's own glTF export gets nothing from the hook
+    # the user's own glTF export of the scene (File > Export > glTF 2.0) is the same
+    # deliverable: the hook rewrites the thermal material (tests/test_blender_deliver.py)
     plain = tmp_path / "plain.glb"
     assert bpy.ops.export_scene.gltf(filepath=str(plain), export_format="GLB") == {"FINISHED"}
-    gltf, _ = g.parse_glb(plain.read_bytes())
-    assert "thermal3d" not in (gltf["asset"].get("extras") or {})
-    assert not any("thermal3d" in (m.get("extras") or {}) for m in gltf.get("materials", []))
+    D2, meta2 = g.read_glb_temperatures(plain.read_bytes())
+    assert np.array_equal(np.isnan(D2), np.isnan(D)) and np.array_equal(D2[known], D[known])
+    after = (sorted(o.name for o in bpy.data.objects), sorted(m.name for m in bpy.data.materials),
+             sorted(i.name for i in bpy.data.images))
+    assert after == before                                  # nothing left in the scene
 
 
 @pytest.mark.blender  # the batch script runs with bpy

@@ -17,7 +17,7 @@ mean of its harmonised samples, and
 
 over the corrections, with m_t eliminated (a linear least-squares problem), re-weighted a few
 times (IRLS) so that reflections and moving objects, which disagree with the other views,
-count less: huber(x) = min(1, 1/|x|), sigma = 1.4826 * the weighted median |r| of the last
+count less: huber(x) = min(1, 1/|x|), sigma = 1.4826 * the median |r| of the last
 iteration. The level is a constraint: by default the offsets have a weighted mean of zero
 (weights: each image's total sample weight c_k) and the gains a weighted mean of one; or the
 reference image's correction is zero (offset 0, gain 1). Uncertainties are the formal ones of
@@ -39,6 +39,10 @@ MODES = ("offsets", "gains")
 MAX_TEXELS = 200_000
 ITERATIONS = 8
 HUBER_K = 1.5
+#: Up to this many parameters the normal matrix is summed in dense blocks of DENSE_CHUNK
+#: texels (BLAS); beyond, over the pairs of each texel's samples.
+DENSE_MAX_PARAMETERS = 600
+DENSE_CHUNK = 8192
 
 
 @dataclass(frozen=True)
@@ -136,7 +140,7 @@ def estimate(samples, n_views: int, options: HarmoniseOptions, names: list[str],
         C, d = _constraints(c, n_views, gains, ref, lonely_mask=counts == 0)
         new, M = _solve(A, b, C, d)
         r = _residuals(t, v, a, T, new, n_views, gains, pivot)
-        sigma = max(1.4826 * _weighted_median(np.abs(r), a), 1e-6)
+        sigma = max(1.4826 * float(np.median(np.abs(r))), 1e-6)
         a = w * np.minimum(1.0, HUBER_K * sigma / np.maximum(np.abs(r), 1e-12))
         done = np.max(np.abs(new - theta)) < 1e-5
         theta = new
@@ -220,6 +224,18 @@ def _normal_equations(t, v, a, Tc, n_views, gains):
     u = np.bincount(inv, weights=np.concatenate([a * di for _, di in cols]))
     kt, kc = uk // p, uk % p               # sorted by texel (keys are texel-major)
     scaled = u / np.sqrt(W[kt])
+    if p <= DENSE_MAX_PARAMETERS:          # dense blocks of texels: one BLAS product each
+        A = A.reshape(p, p)
+        bounds = np.searchsorted(kt, np.arange(0, len(W) + DENSE_CHUNK, DENSE_CHUNK))
+        for c0 in range(len(bounds) - 1):
+            e0, e1 = bounds[c0], bounds[c0 + 1]
+            if e0 == e1:
+                continue
+            rows = kt[e0:e1] - c0 * DENSE_CHUNK
+            U = np.zeros((int(rows.max()) + 1, p))
+            U[rows, kc[e0:e1]] = scaled[e0:e1]
+            A -= U.T @ U
+        return A, -b
     n_entries = np.bincount(kt, minlength=len(W))
     for off in range(int(n_entries.max()) if len(n_entries) else 0):
         i = np.arange(len(kt) - off)
@@ -292,14 +308,6 @@ def _residuals(t, v, a, T, theta, n_views, gains, pivot):
     W = _texel_sums(t, a)
     m = _texel_sums(t, a * x) / W
     return x - m[t]
-
-
-def _weighted_median(x, w) -> float:
-    if len(x) == 0:
-        return 0.0
-    o = np.argsort(x)
-    cw = np.cumsum(w[o])
-    return float(x[o][np.searchsorted(cw, 0.5 * cw[-1])])
 
 
 def image_noise(image: np.ndarray) -> float:
