@@ -510,7 +510,8 @@ def write_files(job: JobResult, out: str, options: JobOptions, overwrite: bool =
         paths["rois_json"] = roi_files.write_regions_json(
             os.path.join(out, "rois.json"), job.rois,
             {"temperature": "corrected" if job.correction else "apparent",
-             "correction": job.correction}, overwrite=overwrite)
+             "correction": job.correction, **(rule_report(d, job.areas) if (d.bands or d.alarms)
+                                              else {})}, overwrite=overwrite)
         log(f"wrote {len(job.rois)} regions to rois.csv")
     return paths
 

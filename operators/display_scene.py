@@ -23,7 +23,7 @@ import bpy
 import numpy as np
 
 from ..addon.display.palettes import MAX_BANDS, IsothermBand, grey_of, palette_lut
-from ..addon.display.units import blender_unit
+from ..addon.display.units import blender_unit, unit_key
 from ..addon.inspection.alarms import (
     MAX_ALARMS,
     MOULD_MARGIN_K,
@@ -203,6 +203,20 @@ def set_rules(settings, rules: ColourRules) -> None:
     settings.isotherm_rest = "GREY" if rules.rest == "grey" else "PALETTE"
     settings.use_isotherms = bool(rules.bands)
     apply_display(settings)
+
+
+def set_display_unit(scene, units: str) -> None:
+    """Show the scene's temperatures in ``units`` ("C", "K", "F"): metric Celsius or Kelvin,
+    or imperial Fahrenheit (Blender offers °F only with the imperial system, whose lengths
+    are then feet)."""
+    u = scene.unit_settings
+    key = unit_key(units)
+    if display_unit(scene) == key:
+        return
+    if key == "F":
+        u.system, u.temperature_unit = "IMPERIAL", "FAHRENHEIT"
+    else:
+        u.system, u.temperature_unit = "METRIC", "CELSIUS" if key == "C" else "KELVIN"
 
 
 def migrate_isotherm(settings) -> bool:

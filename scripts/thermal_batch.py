@@ -78,7 +78,8 @@ ENGINE = ("addon.errors", "addon.limits", "addon.outputs", "addon.pipeline", "ad
           "addon.delivery.pointcloud", "addon.images.masks", "addon.inspection.tasks",
           "addon.inspection.validation", "addon.inspection.validation_job",
           "addon.texturing.harmonise", "addon.texturing.projection", "operators.gltf_export",
-          "operators.survey_scene", "operators.thermal_scene")
+          "operators.survey_scene", "operators.thermal_scene", "addon.inspection.alarms",
+          "operators.display_scene")
 
 
 #: The flag of each checked option (addon.limits keys), for the messages.
@@ -264,6 +265,20 @@ def _display_args(ap: argparse.ArgumentParser) -> None:
                    help="Fresnel from the normal emissivity (default), or the IEC TS 62446-3 "
                         "table of glass by angle")
     d.add_argument("--roi", help="JSON regions of interest -> rois.csv, rois.json")
+    d.add_argument("--isotherm", action="append", default=[], metavar="LOW:HIGH:COLOUR",
+                   help="an isotherm band (repeatable, at most 8; a later one over an earlier "
+                        "one): LOW..HIGH degC, LOW only for above (25::red), HIGH only for "
+                        "below (:10:blue); COLOUR a name or #RRGGBB. A negative LOW needs "
+                        "--isotherm=-5:0:blue")
+    d.add_argument("--alarm", action="append", default=[], metavar="KIND:...",
+                   help="a building-audit alarm (repeatable, at most 4): "
+                        "dewpoint:AIR_C:RH[:MARGIN] marks surfaces at or below the dew point "
+                        "plus MARGIN K (default 0; 3 for mould risk); "
+                        "frsi:IN_C:OUT_C[:THRESHOLD] marks f_Rsi below THRESHOLD (default "
+                        "0.7). Areas in report.json")
+    d.add_argument("--display-units", type=str.upper, choices=["C", "K", "F"], default="C",
+                   help="unit of the legend's labels and of model.blend's display (default C); "
+                        "temperatures in report.json and the files stay degC")
 
 
 def _deliverable_args(ap: argparse.ArgumentParser) -> None:
@@ -563,7 +578,12 @@ def _job_options(t3d, args):
             atmosphere_C=args.atmosphere_temperature)
     display = t3d.pipeline.Display(palette=args.palette, reverse=bool(args.reverse_palette),
                                    range_mode=args.range_mode,
-                                   range=tuple(args.range) if args.range else None)
+                                   range=tuple(args.range) if args.range else None,
+                                   bands=_specs(t3d, "--isotherm", args.isotherm,
+                                                t3d.alarms.parse_isotherm),
+                                   alarms=_specs(t3d, "--alarm", args.alarm,
+                                                 t3d.alarms.parse_alarm),
+                                   units=args.display_units)
     deliver = t3d.pipeline.Deliverables(
         viewer=bool(args.viewer), ortho=bool(args.ortho), ortho_pixel_mm=args.ortho_pixel,
         ortho_plane=tuple(args.ortho_plane) if args.ortho_plane else None,
@@ -572,6 +592,20 @@ def _job_options(t3d, args):
     return t3d.pipeline.JobOptions(texturing=tex, correction=correction, display=display,
                                    rois=t3d.tasks.load_rois(args.roi) if args.roi else None,
                                    rois_source=args.roi or "", deliverables=deliver)
+
+
+def _specs(t3d, flag: str, texts, parse) -> list:
+    """Each of a repeated flag's values parsed (alarms.parse_isotherm, parse_alarm);
+    SurveyError naming the flag and the value it refuses."""
+    out = []
+    for text in texts:
+        try:
+            out.append(parse(text))
+        except ValueError as e:
+            raise t3d.errors.SurveyError(f"{flag} {text}: {e}.",
+                                         hint=f"See thermal_batch.py --help for {flag}.") \
+                from None
+    return out
 
 
 def _project(t3d, args, options, network, objs, coll, stage, extra_report=None,
@@ -612,6 +646,9 @@ def _project(t3d, args, options, network, objs, coll, stage, extra_report=None,
         log=slog), progress)
     obj = t3d.thermal_scene.add_thermal_object(job, objs, coll, bpy_scene(), exr, args.palette,
                                                args.reverse_palette)
+    d = options.display                      # model.blend shows the bands, alarms and unit
+    t3d.display_scene.set_display_unit(bpy_scene(), d.units)
+    t3d.display_scene.set_rules(bpy_scene().thermal3d_display, d.rules())
     glb = os.path.join(out, "model.glb")
     t3d.gltf_export.export_thermal_glb(obj, glb)
     slog(f"wrote {glb}")
