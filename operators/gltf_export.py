@@ -316,7 +316,8 @@ def prepare_export(mat, T, *, palette: str | None = None, reverse: bool | None =
     import bpy
 
     from ..addon.display.colorbar import legend_image
-    from ..addon.display.palettes import colorize, percentile_range
+    from ..addon.display.palettes import colorize_ex, percentile_range
+    from .display_scene import display_unit, rules_of
 
     palette = palette or str(mat.get("thermal3d_palette", "iron"))
     reverse = bool(mat.get("thermal3d_reverse", False)) if reverse is None else bool(reverse)
@@ -340,18 +341,24 @@ def prepare_export(mat, T, *, palette: str | None = None, reverse: bool | None =
                   "computedWith": attrs.get("thermal3d:software")}
     images = _json_attr(attrs, "thermal3d:images")
     date = survey_date or attrs.get("thermal3d:survey_date") or attrs.get("thermal3d:date")
+    # what the model shows over the palette (isotherm bands, alarms, out-of-range colours),
+    # in the legend's unit the scene shows now
+    rules = rules_of(mat)
+    kw = rules.colorize_kwargs()
+    unit = display_unit(bpy.context.scene)
     legend = legend_image(lo, hi, palette, int(legend_size[0]), int(legend_size[1]),
-                          reverse=reverse) if legend_size else None
+                          reverse=reverse, units=unit, **kw) if legend_size else None
     meta = gltf_data.build_metadata(
         T, palette=palette, reverse=reverse, vrange=(lo, hi),
         legend_size=(legend.shape[1], legend.shape[0]) if legend is not None else None,
         quantity="corrected" if correction else "apparent", exr_channel=channel,
         fusion=fusion, correction=correction, survey_date=date,
         images=images if isinstance(images, list) else None,
-        exr=os.path.basename(exr) if exr else None, extra=extra)
+        exr=os.path.basename(exr) if exr else None,
+        extra={**(extra or {}), "overlay": {**rules.record(), "units": unit}})
     job = _Export(meta, gltf_data.data_texture_png(T),
                   encode_png(legend) if legend is not None else None, "")
-    return job, colorize(T, lo, hi, palette, reverse)
+    return job, colorize_ex(T, lo, hi, palette, reverse, **kw)
 
 
 def export_thermal_glb(obj, path: str, *, temperatures=None, palette: str | None = None,

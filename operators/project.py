@@ -32,7 +32,8 @@ from ..addon.texturing.harmonise import HarmoniseOptions
 from ..addon.texturing.job import TexturingOptions
 from ..addon.texturing.projection import ProjectionParams
 from . import survey_scene, thermal_scene
-from .properties import dji_sdk_folder, kelvin_companion, prop_temperature
+from .display_scene import scene_rules
+from .properties import dji_sdk_folder, kelvin_companion, prefer_celsius, prop_temperature
 
 OVERWRITE_HINT = "Tick Overwrite or choose another output folder."
 
@@ -159,8 +160,11 @@ class _ProjectSettings:
                 mode=self.harmonise.lower(), reference=self.harmonise_reference or None),
             dji_sdk=dji_sdk_folder(context))
         display = context.scene.thermal3d_display
+        prefer_celsius(context.scene)    # a scene's first thermal set-up shows °C
+        rules = scene_rules(display)     # bands, alarms, unit: into report.json as the batch's
         self._options = pipeline.JobOptions(texturing=opts, display=pipeline.Display(
-            palette=display.palette, reverse=display.reverse))
+            palette=display.palette, reverse=display.reverse, bands=rules.bands,
+            rest=rules.rest, alarms=rules.alarms, units=rules.units))
         self._options.check(LABELS)         # every value in its range before any work
         self._exr = os.path.join(out, "temperature.exr")
         # the job's files replace a last run's set as a whole (the batch's too): none of it
