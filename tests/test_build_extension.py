@@ -24,7 +24,7 @@ def test_requirements_pin_every_package_for_both_pythons():
         names[py] = dict(p.lower().split("==") for p in pins)
     assert set(names["3.11"]) == set(names["3.13"]) == {
         "pycolmap", "opencv-python-headless", "xatlas", "openexr", "tifffile", "embreex",
-        "numba", "llvmlite"}
+        "numba", "llvmlite", "reportlab", "pillow"}
     assert names["3.11"]["numba"] == "0.61.2" and names["3.13"]["numba"] == "0.68.1"
 
 
