@@ -154,7 +154,8 @@ def jsonable(obj):
 #: run's as a whole (addon.pipeline.JobOptions.output_names gives one job's).
 SET_NAMES = ("model.blend", "temperature.exr", "model.glb", "report.json", "colourbar.png",
              "rois.csv", "rois.json", "viewer.html", "ortho.tif", "ortho.png", "points.ply",
-             "validation.json", "validation.csv", "validation.png", "validation.html")
+             "validation.json", "validation.csv", "validation.png", "validation.html",
+             "report.html", "report.pdf")
 
 
 class StagedOutputs:

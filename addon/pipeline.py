@@ -145,6 +145,10 @@ class Deliverables:
     ortho_depth: float | None = 0.5
     points: str | None = None           # None: no points.ply; "": at the mesh's vertices
     points_max_distance: float = 0.25
+    #: the survey report (report.html, report.pdf: addon.delivery.report, with views the
+    #: front end renders) on "a4" or "letter" pages
+    report: bool = False
+    report_page: str = "a4"
 
 
 @dataclass
@@ -251,7 +255,8 @@ class JobOptions:
                 + (["rois.csv", "rois.json"] if self.rois else [])
                 + (["viewer.html"] if d.viewer else [])
                 + (["ortho.tif", "ortho.png"] if d.ortho else [])
-                + (["points.ply"] if d.points is not None else []))
+                + (["points.ply"] if d.points is not None else [])
+                + (["report.html", "report.pdf"] if d.report else []))
 
 
 @dataclass

@@ -40,7 +40,8 @@ try:  # the engine must import without OpenEXR; the error comes when EXR is used
 except ImportError:  # pragma: no cover - exercised only without the wheel
     OpenEXR = None
 
-__all__ = ["write_exr", "read_exr", "LOSSLESS_COMPRESSIONS", "LOSSY_COMPRESSIONS"]
+__all__ = ["write_exr", "read_exr", "read_exr_header", "LOSSLESS_COMPRESSIONS",
+           "LOSSY_COMPRESSIONS"]
 
 #: Accepted compression names -> OpenEXR attribute names (all lossless for FLOAT pixels).
 LOSSLESS_COMPRESSIONS = {
@@ -354,3 +355,22 @@ def read_exr(path: str) -> tuple[dict[str, np.ndarray], dict[str, object]]:
 
     attributes = {k: _py_value(v) for k, v in raw_header.items()}
     return channels, attributes
+
+
+def read_exr_header(path: str) -> dict[str, object]:
+    """The header attributes of an EXR file (as read_exr gives them: ``channels`` a list of
+    names), without reading its pixels; SurveyError when it is not a readable EXR."""
+    exr = _require_openexr()
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            if fh.read(4) != _EXR_MAGIC:
+                raise SurveyError("Not an OpenEXR file (wrong signature).", path)
+        with contextlib.redirect_stdout(io.StringIO()):
+            f = exr.File(path, header_only=True)
+        header = f.header()
+    except SurveyError:
+        raise
+    except Exception as err:
+        raise SurveyError(f"Cannot read the EXR header: {err}", path) from err
+    return {k: _py_value(v) for k, v in header.items()}
