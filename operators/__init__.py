@@ -13,13 +13,14 @@ from . import (
     project,
     properties,
     radiometry,
+    report,
     rig,
     validation,
 )
 
 # the settings first: the panels (registered after the operators) draw them
 _modules = (properties, import_survey, rig, project, inspect, validation, radiometry, probe,
-            display, deliver, convert_images)
+            display, deliver, report, convert_images)
 
 
 def register():

@@ -24,6 +24,9 @@ from ..addon.texturing.atlas import rasterize
 from . import thermal_scene
 
 POINTS_COLLECTION = "Thermal measurements"
+#: the scene's record of the line profiles written (JSON list of {"name", "object", "csv",
+#: "png", "length_m"}), which the survey report shows (operators.report)
+PROFILES_PROP = "thermal3d_profiles"
 _cache: dict = {}
 
 
@@ -123,6 +126,13 @@ def _nearest_face(obj, point):
     if face is None:
         raise SurveyError("no surface near that point.")
     return face, tuple(mw @ loc)
+
+
+def record_profile(scene, entry: dict) -> None:
+    """Keep a written profile in the scene's record (one entry per CSV file, the last)."""
+    old = json.loads(scene.get(PROFILES_PROP, "[]") or "[]")
+    scene[PROFILES_PROP] = json.dumps([e for e in old if e.get("csv") != entry["csv"]]
+                                      + [entry])
 
 
 class THERMAL3D_OT_measure_point(bpy.types.Operator):
@@ -266,6 +276,9 @@ class THERMAL3D_OT_profile(bpy.types.Operator):
         except SurveyError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
+        record_profile(context.scene, {"name": f"{pts[0].name} - {pts[1].name}",
+                                       "object": obj.name, "csv": path, "png": png,
+                                       "length_m": float(prof["length_m"])})
         self.report({"INFO"}, f"Profile of {prof['length_m']:.2f} m written to {path}")
         return {"FINISHED"}
 

@@ -61,6 +61,7 @@ class THERMAL3D_PT_inspect(bpy.types.Panel):
         col.operator("thermal3d.export_orthophoto", icon="IMAGE_DATA")
         col.operator("thermal3d.export_points", icon="POINTCLOUD_DATA")
         col.operator("thermal3d.export_viewer", icon="WORLD")
+        col.operator("thermal3d.survey_report", icon="DOCUMENTS")
         obj = context.active_object
         if obj is not None and "thermal3d_validation" in obj:
             _draw_validation(layout.box(), json.loads(obj["thermal3d_validation"]))
