@@ -305,6 +305,12 @@ def _deliverable_args(ap: argparse.ArgumentParser) -> None:
                         "the points of CLOUD.ply")
     o.add_argument("--points-max-distance", type=float, default=0.25, metavar="M",
                    help="points of CLOUD.ply farther from the mesh get no value (default 0.25)")
+    o.add_argument("--report", action="store_true",
+                   help="report.html (self-contained, offline) and report.pdf: the survey, "
+                        "parameters, coverage, rendered views with the legend, regions, "
+                        "alarms, validation (docs/report.md)")
+    o.add_argument("--report-page", choices=["a4", "letter"], default="a4",
+                   help="page size of report.pdf (default a4)")
 
 
 def log(msg: str) -> None:
@@ -331,6 +337,9 @@ def run(args) -> int:
             t3d.limits.check(key, getattr(args, key), FLAGS)
         # every option checked, and the files they name read, before any work
         options = _job_options(t3d, args) if project else None
+        if args.report and not project:
+            raise SurveyError("the survey report needs a projection.", hint="Give --images "
+                              "with the radiometric images (and leave out --no-project).")
         if options is not None:
             options.check(FLAGS)
         points = t3d.validation_job.load_points(args.control, args.observations)
@@ -588,7 +597,8 @@ def _job_options(t3d, args):
         viewer=bool(args.viewer), ortho=bool(args.ortho), ortho_pixel_mm=args.ortho_pixel,
         ortho_plane=tuple(args.ortho_plane) if args.ortho_plane else None,
         ortho_material=args.ortho_material, ortho_depth=args.ortho_depth,
-        points=args.points, points_max_distance=args.points_max_distance)
+        points=args.points, points_max_distance=args.points_max_distance,
+        report=bool(args.report), report_page=args.report_page)
     return t3d.pipeline.JobOptions(texturing=tex, correction=correction, display=display,
                                    rois=t3d.tasks.load_rois(args.roi) if args.roi else None,
                                    rois_source=args.roi or "", deliverables=deliver)
@@ -666,6 +676,8 @@ def _project(t3d, args, options, network, objs, coll, stage, extra_report=None,
         extra["outputs"][key] = entry.pop("path")
         extra[key] = entry
     report = stage.final(t3d.pipeline.report(job, options, extra))
+    if options.deliverables.report:          # report.html, report.pdf (from report.json's data)
+        _survey_report(t3d, options, report, obj, coll, network, stage, slog)
     t3d.pipeline.write_report(os.path.join(out, "report.json"), report)
     cov = report["coverage"]
     log(f"coverage {cov['fraction'] * 100:.1f} % of {cov['texels']} texels, "
@@ -709,6 +721,25 @@ def _validation(t3d, args, network, points, result, V, F, out, corrected, correc
 
 def _num(v):
     return "n/a" if v is None else f"{v:.3f}"
+
+
+def _survey_report(t3d, options, report, obj, coll, network, stage, log=log) -> None:
+    """report.html and report.pdf into the staging folder, from ``report`` (report.json's
+    content, which then records them as "survey_report") and views of ``obj`` rendered with
+    Cycles (operators.report_render)."""
+    pkg = t3d.pipeline.__name__.rsplit(".addon.", 1)[0]     # imported only when asked for
+    render = import_module(f"{pkg}.operators.report_render")
+    files_in = import_module(f"{pkg}.addon.delivery.report").files_in
+    names = {"report_html": "report.html", "report_pdf": "report.pdf"}
+    report["outputs"].update({k: os.path.join(stage.out, n) for k, n in names.items()})
+    entry = render.write_survey_report(bpy_scene(), obj, report, files_in(stage.path), network,
+                                       stage.path, name=coll.name,
+                                       page=options.deliverables.report_page,
+                                       rules=options.display.rules())
+    report["survey_report"] = stage.final(entry)
+    report["timings_s"]["survey report"] = sum(entry["timings_s"].values())
+    log(f"wrote {entry['html']} and {entry['pdf']} ({len(entry['views'])} rendered views, "
+        f"{entry['pdf_bytes'] / 1e6:.1f} MB PDF, {sum(entry['timings_s'].values()):.1f} s)")
 
 
 def main(argv=None) -> int:
