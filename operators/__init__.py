@@ -15,12 +15,13 @@ from . import (
     radiometry,
     report,
     rig,
+    thermogram,
     validation,
 )
 
 # the settings first: the panels (registered after the operators) draw them
 _modules = (properties, import_survey, rig, project, inspect, validation, radiometry, probe,
-            display, deliver, report, convert_images)
+            display, deliver, report, convert_images, thermogram)
 
 
 def register():

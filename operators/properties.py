@@ -1,7 +1,8 @@
 """The scene's Thermal 3D settings (PropertyGroups, saved with the .blend): the display
 (palette, range, isotherm bands, building-audit alarms, colour bar), the regions of interest
 with their statistics, and the radiometric correction (emissivities, reflected temperature,
-atmosphere). Scene.thermal3d_display, .thermal3d_regions (+ _index), .thermal3d_radiometry.
+atmosphere). Scene.thermal3d_display, .thermal3d_regions (+ _index), .thermal3d_radiometry;
+a survey camera's thermogram and its measurements, Object.thermal3d_thermogram.
 
 Temperatures are stored in °C (the .blend files and all the code read them so). Each absolute
 temperature X also has a companion X_K (for a name ending in _C: reflected_C → reflected_K)
@@ -354,6 +355,78 @@ class Thermal3DRadiometrySettings(bpy.types.PropertyGroup):
     materials_index: IntProperty(description="The active entry of the material list")
 
 
+_MEASUREMENT_KINDS = [("SPOT", "Spot", "The temperature at a point"),
+                      ("BOX", "Box", "Statistics of the pixels in a rectangle"),
+                      ("ELLIPSE", "Ellipse", "Statistics of the pixels in an ellipse"),
+                      ("LINE", "Line", "A temperature profile along a line")]
+
+
+class Thermal3DMeasurement(bpy.types.PropertyGroup):
+    """One measurement on a camera's thermogram (addon.inspection.measurements): its kind,
+    its positions in pixels (centres at +0.5, rows top-down as the TIFF) and its readouts
+    (°C; std in K), with its link to the model (JSON)."""
+
+    name: StringProperty(name="Name", description="Name of the measurement")
+    kind: EnumProperty(name="Kind", items=_MEASUREMENT_KINDS, default="SPOT",
+                       description="Spot, box, ellipse or line")
+    u0: FloatProperty(name="u0", description="First position, pixels from the left edge")
+    v0: FloatProperty(name="v0", description="First position, pixels from the top edge")
+    u1: FloatProperty(name="u1", description="Second position, pixels from the left edge")
+    v1: FloatProperty(name="v1", description="Second position, pixels from the top edge")
+    T: FloatProperty(name="T (°C)", default=float("nan"), description="Spot temperature (°C)")
+    n: IntProperty(name="Pixels", description="Pixels (or line samples) with a temperature")
+    n_nan: IntProperty(name="No Data", description="Pixels (or samples) without a temperature")
+    min: FloatProperty(name="Min (°C)", default=float("nan"), description="Lowest (°C)")
+    max: FloatProperty(name="Max (°C)", default=float("nan"), description="Highest (°C)")
+    mean: FloatProperty(name="Mean (°C)", default=float("nan"), description="Mean (°C)")
+    std: FloatProperty(name="Std (K)", default=float("nan"),
+                       description="Standard deviation (K, a difference)")
+    median: FloatProperty(name="Median (°C)", default=float("nan"), description="Median (°C)")
+    hot: FloatVectorProperty(name="Hot Spot", size=3, default=(float("nan"),) * 3,
+                             description="Position (u, v px) and temperature (°C) of the "
+                                         "hottest pixel or sample")
+    cold: FloatVectorProperty(name="Cold Spot", size=3, default=(float("nan"),) * 3,
+                              description="Position (u, v px) and temperature (°C) of the "
+                                          "coldest pixel or sample")
+    length_px: FloatProperty(name="Length (px)", default=float("nan"),
+                             description="Length of a line (pixels)")
+    readout_json: StringProperty(description="The readouts in full precision (JSON, "
+                                             "addon.inspection.measurements.measure)")
+    profile_json: StringProperty(description="A line's profile (JSON: distance_px, u, v, T)")
+    link_json: StringProperty(description="The link to the model (JSON, "
+                                          "addon.inspection.measurements.link_pixel)")
+
+
+class Thermal3DThermogram(bpy.types.PropertyGroup):
+    """A survey camera's thermogram (Object.thermal3d_thermogram): its temperatures as a
+    float image (°C, Non-Color, packed), the colour image shown, where they come from, the
+    image's hot and cold pixels and the measurements on it."""
+
+    image: PointerProperty(type=bpy.types.Image, name="Temperatures",
+                           description="The temperatures (°C) as a Non-Color float image")
+    display: PointerProperty(type=bpy.types.Image, name="Display",
+                             description="The thermogram in the palette, shown in the Image "
+                                         "Editor")
+    source: StringProperty(name="Source", description="The radiometric image read")
+    units: StringProperty(name="Units", description="How its values became °C")
+    range_min: FloatProperty(name="Min", description="Bottom of the palette (°C)")
+    range_max: FloatProperty(name="Max", description="Top of the palette (°C)")
+    hot: FloatVectorProperty(name="Hot Spot", size=3, default=(float("nan"),) * 3,
+                             description="The image's hottest pixel (u, v px) and its °C")
+    cold: FloatVectorProperty(name="Cold Spot", size=3, default=(float("nan"),) * 3,
+                              description="The image's coldest pixel (u, v px) and its °C")
+    show_extremes: BoolProperty(name="Hot and Cold Spots", default=True,
+                                description="Mark the image's hottest and coldest pixels, and "
+                                            "those of each area")
+    show_points: BoolProperty(name="3D Points", default=True,
+                              description="Mark where the model's measurement points fall in "
+                                          "this image")
+    measurements: CollectionProperty(type=Thermal3DMeasurement,
+                                     description="The measurements on this thermogram")
+    index: IntProperty(name="Active Measurement", default=0,
+                       description="The active measurement")
+
+
 #: The extension's package ("bl_ext.<repository>.thermal3d", or a checkout's name).
 PACKAGE = __name__.rsplit(".", 2)[0]
 
@@ -381,7 +454,8 @@ def dji_sdk_folder(context) -> str | None:
 
 
 classes = (Thermal3DIsothermBand, Thermal3DAlarm, Thermal3DDisplaySettings, Thermal3DRegion,
-           Thermal3DMaterialEmissivity, Thermal3DRadiometrySettings, Thermal3DPreferences)
+           Thermal3DMaterialEmissivity, Thermal3DRadiometrySettings, Thermal3DMeasurement,
+           Thermal3DThermogram, Thermal3DPreferences)
 
 
 def register():
@@ -391,9 +465,11 @@ def register():
     bpy.types.Scene.thermal3d_regions = CollectionProperty(type=Thermal3DRegion)
     bpy.types.Scene.thermal3d_regions_index = IntProperty(default=0)
     bpy.types.Scene.thermal3d_radiometry = PointerProperty(type=Thermal3DRadiometrySettings)
+    bpy.types.Object.thermal3d_thermogram = PointerProperty(type=Thermal3DThermogram)
 
 
 def unregister():
+    del bpy.types.Object.thermal3d_thermogram
     for name in ("thermal3d_radiometry", "thermal3d_regions_index", "thermal3d_regions",
                  "thermal3d_display"):
         delattr(bpy.types.Scene, name)

@@ -1,8 +1,8 @@
-"""Sidebar panels ("Thermal" tab in the 3D viewport)."""
+"""Sidebar panels ("Thermal" tab in the 3D viewport and in the Image Editor) and overlays."""
 
-from . import display, inspect, overlay, radiometry, survey
+from . import display, inspect, overlay, radiometry, survey, thermogram, thermogram_overlay
 
-_modules = (survey, display, radiometry, inspect, overlay)
+_modules = (survey, display, radiometry, inspect, overlay, thermogram, thermogram_overlay)
 
 
 def register():

@@ -58,6 +58,7 @@ class THERMAL3D_PT_survey(bpy.types.Panel):
             box = layout.box()
             box.label(text=str(d.get("image_name", obj.name)), icon="IMAGE_DATA")
             box.label(text=f"{d['model']} · {d['width']} x {d['height']} px")
+            box.operator("thermal3d.open_thermogram", icon="IMAGE_DATA")
 
 
 classes = (THERMAL3D_PT_survey,)
