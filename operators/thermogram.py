@@ -26,7 +26,12 @@ from ..addon.inspection import measurements as ms
 from ..addon.outputs import check_new
 from . import survey_scene, thermal_scene, thermogram_scene
 from .project import UNIT_ITEMS
-from .properties import dji_sdk_folder
+from .properties import (
+    Thermal3DAlarm,
+    Thermal3DDisplaySettings,
+    Thermal3DIsothermBand,
+    dji_sdk_folder,
+)
 
 _KINDS = [("SPOT", "Spot", "Click: the temperature at a pixel"),
           ("BOX", "Box", "Drag: the statistics of the pixels in a rectangle"),
@@ -441,9 +446,30 @@ def camera_menu(self, context):
         self.layout.operator(THERMAL3D_OT_open_thermogram.bl_idname, icon="IMAGE_DATA")
 
 
+_owner = object()
+
+
+def _display_changed(*_args):
+    """The Display settings (palette, range, bands, alarms) changed: the thermograms shown in
+    an Image Editor take them, as the model's material does."""
+    context = bpy.context
+    for obj in thermogram_scene.shown_cameras(context):
+        try:
+            thermogram_scene.recolour(context.scene, obj)
+        except SurveyError:
+            continue
+
+
+def _subscribe():
+    bpy.msgbus.clear_by_owner(_owner)
+    for struct in (Thermal3DDisplaySettings, Thermal3DIsothermBand, Thermal3DAlarm):
+        bpy.msgbus.subscribe_rna(key=struct, owner=_owner, args=(), notify=_display_changed)
+
+
 @bpy.app.handlers.persistent
 def _loaded(*_args):
     thermogram_scene.clear_cache()
+    _subscribe()
 
 
 classes = (THERMAL3D_OT_open_thermogram, THERMAL3D_OT_thermogram_recolour,
@@ -459,6 +485,7 @@ def register():
     bpy.types.VIEW3D_MT_object_context_menu.append(camera_menu)
     if _loaded not in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.append(_loaded)
+    _subscribe()
     kc = bpy.context.window_manager.keyconfigs.addon
     if kc is not None:          # X and Delete over the Image Editor remove the active one
         km = kc.keymaps.new(name="Image Generic", space_type="IMAGE_EDITOR")
@@ -473,6 +500,7 @@ def unregister():
     _keymaps.clear()
     if _loaded in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.remove(_loaded)
+    bpy.msgbus.clear_by_owner(_owner)
     bpy.types.VIEW3D_MT_object_context_menu.remove(camera_menu)
     for c in reversed(classes):
         bpy.utils.unregister_class(c)

@@ -37,7 +37,7 @@ from ..addon.inspection import measurements as ms
 from ..addon.inspection.validation import ValidationParams
 from ..addon.raycast import RayCaster
 from . import survey_scene, thermal_scene
-from .display_scene import display_unit, scene_rules
+from .display_scene import display_unit, scene_rules, thermal_materials
 
 #: the measurement point empties' record of the cameras that see them (JSON)
 SIGHTINGS_PROP = "thermal3d_sightings"
@@ -209,8 +209,9 @@ def _write(img, flat) -> None:
 
 def display_range(scene, T, mode: str = "DISPLAY") -> tuple[float, float]:
     """The palette range of a thermogram: the Display settings' (DISPLAY) or the image's
-    2-98 % (IMAGE)."""
-    if mode == "IMAGE":
+    2-98 % (IMAGE, and DISPLAY in a file with no thermal material yet, whose Display range
+    was never set from temperatures)."""
+    if mode == "IMAGE" or not thermal_materials():
         return percentile_range(T)
     s = scene.thermal3d_display
     lo, hi = float(s.range_min), float(s.range_max)
@@ -267,6 +268,19 @@ def recolour(scene, obj) -> None:
     lo, hi = display_range(scene, T)
     rec.range_min, rec.range_max = lo, hi
     _write(rec.display, _pixels_rgba(T, colours(scene, T, lo, hi)))
+
+
+def shown_cameras(context) -> list:
+    """The cameras whose thermogram an Image Editor of the window manager shows."""
+    out = []
+    wm = context.window_manager
+    for win in (wm.windows if wm is not None else ()):
+        for area in win.screen.areas:
+            if area.type == "IMAGE_EDITOR":
+                obj = camera_of_image(area.spaces.active.image)
+                if obj is not None and obj not in out:
+                    out.append(obj)
+    return out
 
 
 def temperatures(obj) -> np.ndarray:
