@@ -37,9 +37,9 @@ t_install = time.perf_counter()
 out = {"install": sorted(res), "python": list(sys.version_info[:2]),
        "blender": list(bpy.app.version), "numpy": numpy.__version__,
        "enabled": "bl_ext.user_default.thermal3d" in bpy.context.preferences.addons}
-import numba, cv2, pycolmap, OpenEXR, xatlas, tifffile
+import numba, cv2, pycolmap, OpenEXR, xatlas, tifffile, reportlab, PIL
 out["modules"] = {m.__name__: [m.__version__, m.__file__] for m in
-                  (numba, cv2, pycolmap, OpenEXR, xatlas, tifffile)}
+                  (numba, cv2, pycolmap, OpenEXR, xatlas, tifffile, reportlab, PIL)}
 # what enabling starts in an interactive session: the kernels compiled by a child process
 # of this Blender's Python (and its helper), under the extension's module names
 kernels = importlib.import_module("bl_ext.user_default.thermal3d.addon.texturing.warmup")
@@ -68,6 +68,8 @@ out["display"] = [s.palette, s.range_min, s.range_max]
 bpy.context.view_layer.objects.active = obj
 out["viewer"] = sorted(bpy.ops.thermal3d.export_viewer(
     filepath=os.path.join(job, "viewer.html"), glb=True))
+out["survey_report"] = sorted(bpy.ops.thermal3d.survey_report(     # Cycles, ReportLab
+    output_dir=os.path.join(job, "report"), cameras=1, width=320, samples=2))
 for o in bpy.context.view_layer.objects:
     o.select_set(o == obj)
 out["own_gltf"] = sorted(bpy.ops.export_scene.gltf(         # File > Export > glTF 2.0
@@ -140,6 +142,9 @@ def test_zip_installs_and_works_in_blender(version, extension_zip, reference, tm
         assert str(user) in path, (name, path)
     assert out["import"] == out["mesh"] == out["project"] == out["viewer"] == ["FINISHED"]
     assert out["own_gltf"] == ["FINISHED"]
+    assert out["survey_report"] == ["FINISHED"]
+    assert (job / "report" / "report.pdf").read_bytes()[:5] == b"%PDF-"
+    assert (job / "report" / "report.html").stat().st_size > 100_000     # 2 views inline
     assert out["display"] == ["rainbow", 10.0, 20.0]
     assert out["disabled"]
 
