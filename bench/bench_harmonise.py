@@ -24,24 +24,17 @@ sys.path.insert(0, os.path.join(ROOT, "tests"))     # helpers: the DUNR files an
 
 import numpy as np  # noqa: E402
 
-from addon.cameras.control import read_control  # noqa: E402
-from addon.cameras.metashape import read_metashape  # noqa: E402
 from addon.texturing.harmonise import HarmoniseOptions  # noqa: E402
 from addon.texturing.job import TexturingOptions, run  # noqa: E402
 from helpers.env import dunr  # noqa: E402
-from helpers.meshes import facade_plane  # noqa: E402
+from helpers.meshes import dunr_facade  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
-    net = read_metashape(dunr("DUNR-ImgCoords-TIR.xml"))
-    cp = read_control(dunr("DUNR-GeomControl.csv"))
-    P = np.array([v["xyz"] for k, v in cp.items() if k.startswith("P")])
-    V, F, n, _ = facade_plane(P)
-    if (np.mean([v.center for v in net.views], axis=0) - P.mean(0)) @ n < 0:
-        F = F[:, ::-1]
+    net, V, F, _, _ = dunr_facade()
     base = dict(texel_size=0.03, valid_range=(-15.0, None))
     run(net, V, F, dunr("tir"), TexturingOptions(**base))            # warm-up
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores")

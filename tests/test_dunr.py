@@ -11,21 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from addon.cameras.control import read_control
-from addon.cameras.metashape import read_metashape
 from addon.texturing.job import TexturingOptions, run
 from helpers.env import dunr
-from helpers.meshes import facade_plane
+from helpers.meshes import dunr_facade
 
 
 def _facade():
-    net = read_metashape(dunr("DUNR-ImgCoords-TIR.xml"))
-    cp = read_control(dunr("DUNR-GeomControl.csv"))
-    P = np.array([v["xyz"] for k, v in cp.items() if k.startswith("P")])
-    V, F, n, (w, h) = facade_plane(P)
-    cams = np.mean([v.center for v in net.views], axis=0)
-    if (cams - P.mean(0)) @ n < 0:  # face the cameras
-        F = F[:, ::-1]
+    net, V, F, (w, h), _ = dunr_facade()
     return net, V, F, w, h
 
 

@@ -20,7 +20,6 @@ from addon.texturing.projection import ViewSamples
 from helpers.synthetic_thermal import write_survey
 
 
-
 def _chain_samples(n_views=30, K=40_000, seed=0, gains=None, outliers=0.02, noise=0.1):
     """Texels seen by up to 7 consecutive views (a drone's strip), view k reading
     T_true - o_k (or through a gain), 2 % gross outliers (reflections)."""
@@ -204,17 +203,10 @@ def test_dunr_drift(tmp_path):
     """DUNR's WIRIS drifts: harmonised, the views' spread (median std) falls by more than
     30 %, and the offsets follow the capture times: a steady fall within each run of images
     between the camera's recalibrations (jumps of a few kelvin)."""
-    from addon.cameras.control import read_control
-    from addon.cameras.metashape import read_metashape
     from helpers.env import dunr
-    from helpers.meshes import facade_plane
+    from helpers.meshes import dunr_facade
 
-    net = read_metashape(dunr("DUNR-ImgCoords-TIR.xml"))
-    cp = read_control(dunr("DUNR-GeomControl.csv"))
-    P = np.array([v["xyz"] for k, v in cp.items() if k.startswith("P")])
-    V, F, n, _ = facade_plane(P)
-    if (np.mean([v.center for v in net.views], axis=0) - P.mean(0)) @ n < 0:
-        F = F[:, ::-1]
+    net, V, F, _, _ = dunr_facade()
     opts = dict(texel_size=0.03, valid_range=(-15.0, None))
     plain = run(net, V, F, dunr("tir"), TexturingOptions(**opts))
     harm = run(net, V, F, dunr("tir"), TexturingOptions(**opts, harmonise=HarmoniseOptions()))

@@ -79,3 +79,20 @@ def demo_mesh():
     faces = np.frombuffer(body[24 * nv:], [("n", "u1"), ("v", "<i4", 3)], nf)
     assert (faces["n"] == 3).all()
     return V.astype(np.float64), faces["v"].astype(np.int64)
+
+
+def dunr_facade():
+    """The real DUNR survey on a facade plane fitted to its control points P1-P6, facing the
+    cameras: (network, V, F, (width, height) in metres, control points)."""
+    from addon.cameras.control import read_control
+    from addon.cameras.metashape import read_metashape
+
+    from .env import dunr
+
+    net = read_metashape(dunr("DUNR-ImgCoords-TIR.xml"))
+    cp = read_control(dunr("DUNR-GeomControl.csv"))
+    P = np.array([v["xyz"] for k, v in cp.items() if k.startswith("P")])
+    V, F, n, size = facade_plane(P)
+    if (np.mean([v.center for v in net.views], axis=0) - P.mean(0)) @ n < 0:
+        F = F[:, ::-1]
+    return net, V, F, size, cp
