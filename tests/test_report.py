@@ -502,10 +502,10 @@ def small_survey(tmp_path_factory):
 
 
 def test_survey_report_operator(blank, small_survey, tmp_path):
-    """Inspect > Deliver > Survey Report on a projected object with a region and a
-    measurement point: the files in the chosen folder (Letter pages), the scene's region and
-    point in them, the scene's render settings as they were, never replaced without
-    Overwrite."""
+    """Inspect > Deliver > Survey Report on a projected object with a region, measurement
+    points and a line profile: the files in the chosen folder (Letter pages), the scene's
+    region, points and profile in them, the scene's render settings as they were, never
+    replaced without Overwrite."""
     from helpers.blender_scene import import_survey
 
     bpy = blank
@@ -522,6 +522,12 @@ def test_survey_report_operator(blank, small_survey, tmp_path):
     assert bpy.ops.thermal3d.roi_add(source="SELECTED", name="all faces") == {"FINISHED"}
     assert bpy.ops.thermal3d.measure_point(location=(0.0, -4.0, 3.0)) == {"FINISHED"}
     bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.thermal3d.measure_point(location=(3.0, -4.0, 3.0)) == {"FINISHED"}
+    bpy.context.view_layer.objects.active = obj
+    for o in scene.objects:
+        o.select_set("thermal3d_probe" in o)
+    profile = tmp_path / "profile.csv"
+    assert bpy.ops.thermal3d.profile(filepath=str(profile)) == {"FINISHED"}
     before = (scene.render.engine, scene.render.resolution_x, scene.camera,
               scene.view_settings.view_transform, scene.render.filepath)
     folder = tmp_path / "report"
@@ -535,7 +541,13 @@ def test_survey_report_operator(blank, small_survey, tmp_path):
     assert row["region"] == "all faces"
     assert float(row["mean (°C)"]) == pytest.approx(region["mean"], abs=0.005)
     pts = table(page, "points")
-    assert len(pts) == 1 and pts[0]["T (°C)"] != "–"
+    assert len(pts) == 2 and all(p["T (°C)"] != "–" for p in pts)
+    with open(profile, newline="", encoding="utf-8") as f:
+        T = np.array([float(r["T_C"]) for r in csv.DictReader(f) if r["T_C"]])
+    prof = fields(page, "profile1")
+    assert nums(prof["Min / mean / max"]) == pytest.approx([T.min(), T.mean(), T.max()],
+                                                           abs=0.005)
+    assert any(a["alt"].startswith("Profile 1") for a in page.images)
     assert len([a for a in page.images if a["alt"].startswith("View")]) == 2
     for img, a in zip(decoded_images(page), page.images):
         assert_not_uniform(img, a["alt"])
