@@ -89,8 +89,8 @@ def camera_of_image(image):
 
 
 def context_camera(context, name: str = ""):
-    """The camera an operator works on: ``name``, else the camera of the Image Editor's
-    image, else the active object when it is a survey camera."""
+    """The camera an operator works on: ``name``, else in an Image Editor the camera of its
+    image, elsewhere the active object when it is a survey camera."""
     if name:
         obj = bpy.data.objects.get(name)
         if not is_survey_camera(obj):
@@ -99,9 +99,11 @@ def context_camera(context, name: str = ""):
         return obj
     space = getattr(context, "space_data", None)
     if space is not None and getattr(space, "type", "") == "IMAGE_EDITOR":
-        obj = camera_of_image(space.image)
+        obj = camera_of_image(space.image)      # there, only the thermogram shown counts
         if obj is not None:
             return obj
+        raise SurveyError("the Image Editor shows no thermogram.",
+                          hint="Open one with Open Thermogram (Thermal > Survey).")
     obj = context.active_object
     if is_survey_camera(obj):
         return obj

@@ -200,6 +200,23 @@ def test_thermogram_measurements_link_undo_reload_and_csv(blank, small_survey, t
     bpy.types.THERMAL3D_PT_point_images.draw(panel, SimpleNamespace(
         active_object=point, scene=bpy.context.scene))
     assert any(t.startswith(f"{cam.name}: (") for t in panel.layout.labels())
+    header = FakePanel()
+    importlib.import_module(PKG + ".panels.thermogram").draw_header(header, ctx)
+    assert header.layout.operators().count("thermal3d.thermogram_place") == 4
+    # X / Delete over an Image Editor remove the shown thermogram's measurement only
+    remove = bpy.types.THERMAL3D_OT_thermogram_remove
+    assert remove.poll(ctx)
+    other = SimpleNamespace(space_data=SimpleNamespace(type="IMAGE_EDITOR", image=None),
+                            scene=bpy.context.scene, active_object=cam)
+    assert not remove.poll(other)
+    # the modal placement's mouse -> pixel mapping (window coordinates, View2D)
+    op = importlib.import_module(PKG + ".operators.thermogram")
+    region = SimpleNamespace(type="WINDOW", x=20, y=10, width=400, height=300, view2d=(
+        SimpleNamespace(region_to_view=lambda x, y: (x / 400, y / 300))))
+    area = SimpleNamespace(regions=[SimpleNamespace(type="HEADER"), region])
+    got = op.mouse_pixel(area, SimpleNamespace(mouse_x=120, mouse_y=160), 192, 160)
+    assert got == pytest.approx((100 / 400 * 192, (1 - 150 / 300) * 160))
+    assert op.mouse_pixel(area, SimpleNamespace(mouse_x=5, mouse_y=160), 192, 160) is None
     ov = importlib.import_module(PKG + ".panels.thermogram_overlay")
     assert ov._handle is None                           # background: no draw handler
     reg = ov.region_spec(bpy.context.scene, cam, lambda x, y: (100 * x, 50 * y))
