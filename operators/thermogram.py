@@ -274,12 +274,13 @@ class THERMAL3D_OT_thermogram_place(bpy.types.Operator):
         W, H = self._size
         px = mouse_pixel(context.area, event, W, H)
         if event.type == "MOUSEMOVE":
-            if px is not None:
-                if self._start is not None:
-                    PREVIEW.update(camera=self._obj.name, kind=self.kind.lower(),
-                                   u0=self._start[0], v0=self._start[1], u1=px[0], v1=px[1])
-                    context.area.tag_redraw()
-                context.area.header_text_set(self._hover(context, px))
+            if px is None:
+                return {"PASS_THROUGH"}
+            if self._start is not None:
+                PREVIEW.update(camera=self._obj.name, kind=self.kind.lower(),
+                               u0=self._start[0], v0=self._start[1], u1=px[0], v1=px[1])
+                context.area.tag_redraw()
+            context.area.header_text_set(self._hover(context, px))
             return {"RUNNING_MODAL"}
         if event.type == "LEFTMOUSE" and event.value == "PRESS" and px is not None:
             self._start = (min(max(px[0], 0.0), W), min(max(px[1], 0.0), H))
@@ -294,10 +295,12 @@ class THERMAL3D_OT_thermogram_place(bpy.types.Operator):
                 return {"RUNNING_MODAL"}            # a click, not a drag: nothing to place
             if self.kind == "SPOT":
                 u0, v0 = end
-            # its own undo step (undo=True: as a button press would)
-            bpy.ops.thermal3d.thermogram_add("EXEC_DEFAULT", True, camera=self._obj.name,
-                                             kind=self.kind, u0=u0, v0=v0, u1=end[0],
-                                             v1=end[1], snap=self.kind == "SPOT")
+            try:            # its own undo step (undo=True: as a button press would)
+                bpy.ops.thermal3d.thermogram_add("EXEC_DEFAULT", True, camera=self._obj.name,
+                                                 kind=self.kind, u0=u0, v0=v0, u1=end[0],
+                                                 v1=end[1], snap=self.kind == "SPOT")
+            except RuntimeError as e:       # its error, reported; placing goes on
+                self.report({"ERROR"}, str(e))
             context.area.tag_redraw()
             return {"RUNNING_MODAL"}
         return {"PASS_THROUGH"}
