@@ -23,7 +23,7 @@ from ..addon.display.palettes import colour_hex
 from ..addon.display.units import unit_key, unit_label
 from ..addon.errors import SurveyError
 from ..addon.inspection import alarms
-from . import report_render, survey_scene, thermal_scene
+from . import report_render, survey_scene, thermal_scene, thermogram_scene
 from .display_scene import display_unit, rgb255, scene_rules
 from .inspect import region_texels
 from .probe import PROFILES_PROP
@@ -99,6 +99,11 @@ def scene_report(context, obj, rep: dict, files: dict) -> dict:
            and o.get("thermal3d_object") == obj.name]
     if pts:
         rep["measurements"] = [_measurement(o) for o in sorted(pts, key=lambda o: o.name)]
+    cams = [o for o in sorted(bpy.data.objects, key=lambda o: o.name)
+            if thermogram_scene.is_survey_camera(o) and len(o.thermal3d_thermogram.measurements)]
+    if cams:                    # the measurements on the thermograms, linked to the model
+        rows, _ = thermogram_scene.measurement_rows(cams)
+        rep["image_measurements"] = rows
     profs = [p for p in json.loads(scene.get(PROFILES_PROP, "[]") or "[]")
              if p.get("object") == obj.name and os.path.isfile(p.get("csv", ""))]
     if profs:

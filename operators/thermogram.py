@@ -356,16 +356,7 @@ class THERMAL3D_OT_thermogram_export(bpy.types.Operator, ExportHelper):
                         and len(o.thermal3d_thermogram.measurements)]
             else:
                 cams = [thermogram_scene.context_camera(context, self.camera)]
-            rows, profiles = [], []
-            for obj in cams:
-                image = survey_scene.camera_from_blender(obj).name
-                for item in obj.thermal3d_thermogram.measurements:
-                    m = thermogram_scene.measurement_of(item)
-                    rows.append(ms.csv_row(obj.name, image, m, thermogram_scene.readout_of(item),
-                                           thermogram_scene.link_of(item)))
-                    prof = thermogram_scene.profile_of(item)
-                    if prof is not None:
-                        profiles.append((obj.name, item.name, prof))
+            rows, profiles = thermogram_scene.measurement_rows(cams)
             if not rows:
                 raise SurveyError("there are no measurements to export.",
                                   hint="Place some on a thermogram first.")

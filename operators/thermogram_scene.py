@@ -588,3 +588,19 @@ def fmt(t, scene) -> str:
 
 def clear_cache() -> None:
     _cache.clear()
+
+
+def measurement_rows(cameras) -> tuple[list[dict], list]:
+    """The CSV rows (addon.inspection.measurements.csv_row) of the thermogram measurements
+    of ``cameras`` (survey camera objects), and their line profiles as (camera, name,
+    profile): what Export Measurements writes and the survey report lists."""
+    rows, profiles = [], []
+    for obj in cameras:
+        image = survey_scene.camera_from_blender(obj).name
+        for item in obj.thermal3d_thermogram.measurements:
+            m = measurement_of(item)
+            rows.append(ms.csv_row(obj.name, image, m, readout_of(item), link_of(item)))
+            prof = profile_of(item)
+            if prof is not None:
+                profiles.append((obj.name, item.name, prof))
+    return rows, profiles

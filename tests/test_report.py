@@ -350,6 +350,21 @@ def test_sections_of_what_the_job_made(engine_job, tmp_path):
     offsets = {r["image"]: float(r["offset (K)"]) for r in table(page, "offsets")}
     assert offsets[keys[3]] == pytest.approx(0.75)
     assert table(page, "points")[0]["T (°C)"] == "17.20"
+    assert "image_measurements" not in page.tables
+    # the thermogram measurements (Image Editor), each with its 3D link
+    rep["image_measurements"] = [
+        {"name": "Sp1", "camera": "TIR_0001", "kind": "SPOT", "T_C": 16.4, "T_3D_C": 16.5,
+         "dT_3D_2D_K": 0.1, "angle_deg": 21.0, "distance_m": 7.25},
+        {"name": "Bx1", "camera": "TIR_0002", "kind": "BOX", "T_C": None, "mean_C": 15.2,
+         "min_C": 12.0, "max_C": 18.5, "std_K": 1.3, "T_3D_C": None}]
+    page = _page_of(R.compose(rep, {}, network=engine_job["network"], metadata=meta),
+                    tmp_path / "c")
+    im = table(page, "image_measurements")
+    assert [r["measurement"] for r in im] == ["Sp1", "Bx1"]
+    assert (im[0]["T_2D (°C)"], im[0]["T_3D (°C)"], im[0]["distance (m)"]) == (
+        "16.40", "16.50", "7.25")
+    assert (im[1]["T_2D (°C)"], im[1]["max (°C)"], im[1]["std (K)"], im[1]["T_3D (°C)"]) == (
+        "15.20", "18.50", "1.30", "–")
     head = fields(page, "title")
     assert head["Survey date"] == "2024:01:10 22:18:41 to 2024:01:10 22:24:55"
     assert "Workswell WIRIS Pro (2 images)" in fields(page, "survey")["Camera (from the images)"]

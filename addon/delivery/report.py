@@ -774,9 +774,22 @@ def _profile_values(path):
 def _measurements(report) -> Section | None:
     pts = report.get("measurements") or []
     mk = report.get("markers")
-    if not pts and not mk:
+    thermo = report.get("image_measurements") or []
+    if not pts and not mk and not thermo:
         return None
     blocks = []
+    if thermo:
+        blocks.append(Table(
+            ["measurement", "camera", "kind", "T_2D (°C)", "min (°C)", "max (°C)",
+             "std (K)", "T_3D (°C)", "ΔT 3D−2D (K)", "angle (°)", "distance (m)"],
+            [[r.get("name", ""), str(r.get("camera", "")), str(r.get("kind", "")).lower(),
+              num(r.get("T_C") if r.get("T_C") is not None else r.get("mean_C")),
+              num(r.get("min_C")), num(r.get("max_C")), num(r.get("std_K")),
+              num(r.get("T_3D_C")), num(r.get("dT_3D_2D_K")), num(r.get("angle_deg"), ".1f"),
+              num(r.get("distance_m"))] for r in thermo], "image_measurements",
+            "Measurements on the thermograms (spot: T; box, ellipse, line: mean, min, max, "
+            "std of the pixels), each linked to the model through its camera's lens: T_3D "
+            "is the texture where the spot's (area's centre's) ray meets the surface."))
     if pts:
         blocks.append(Table(["point", "T (°C)", "views", "spread (K)", "best image",
                              "angle (°)", "x", "y", "z"],
