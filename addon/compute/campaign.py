@@ -114,9 +114,9 @@ def _actions(ap) -> dict:
 
 
 def _kind(a) -> str:
-    if isinstance(a, argparse._StoreTrueAction):
+    if a.nargs == 0 and a.const is True:               # action="store_true"
         return "bool"
-    if isinstance(a, argparse._AppendAction):
+    if type(a).__name__ == "_AppendAction":           # action="append" (repeatable)
         return "list"
     if isinstance(a.nargs, int):
         return f"numbers{a.nargs}"
