@@ -24,20 +24,19 @@ from addon.images import exif as exiflib
 from addon.images.files import match_radiometric
 from addon.radiometry import convert
 from addon.radiometry.rasters import read_radiometric
-from helpers.env import ROOT, dunr, python_script_cmd
+from helpers.env import ROOT, SHARED, dunr, python_script_cmd
 from helpers.tiff import thermal_tiff_with_exif
 
 SCRIPT = os.path.join(ROOT, "scripts", "thermal_images.py")
-SAMPLES = "/work/shared/data/rjpeg-samples"
-if not os.path.isdir(SAMPLES):
-    SAMPLES = os.path.normpath(os.path.join(ROOT, "..", "shared", "data", "rjpeg-samples"))
+SAMPLES = os.path.join(SHARED, "data", "rjpeg-samples")
 EXIF_IFD, GPS_IFD = 0x8769, 0x8825
 
 
 def sample(name: str) -> str:
     p = os.path.join(SAMPLES, name + ".jpg")
-    if not os.path.isfile(p):
-        pytest.skip(f"sample {p} not available")
+    assert os.path.isfile(p), (f"the shared R-JPEG sample is missing: {p} (put the shared "
+                               "material beside the checkout as ../shared, or point "
+                               "THERMAL3D_SHARED at it)")
     return p
 
 
