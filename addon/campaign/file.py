@@ -1,4 +1,4 @@
-"""Campaign files (issue 21, first step): many surveys in one TOML file, checked whole.
+"""Campaign files: many surveys in one TOML file, checked whole before any work.
 
     [defaults]                 # any thermal_batch.py option, by its flag name without dashes
     palette = "iron"
@@ -16,25 +16,22 @@
 Paths are relative to the campaign file. ``load_campaign`` checks everything before any
 work: the keys and their types, the survey names (unique, usable as one folder name), that
 the input paths exist, and what the batch itself would refuse: each survey's batch command
-line is parsed with ``thermal_batch.parser()`` and its options go through the batch's own
-checks (``_job_options``, ``JobOptions.check(FLAGS)``, the rig and validation limits). Every
-problem is collected into one CampaignError, one line each. No bpy.
+line is parsed with the batch's parser and its options go through the batch's own checks
+(addon.batch_flags: ``job_options``, ``JobOptions.check(FLAGS)``, the rig and validation
+limits, ``checked``). Every problem is collected into one CampaignError, one line each.
+No bpy.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import re
-import sys
 import tomllib
 from dataclasses import dataclass, field
-from importlib import import_module
-from types import SimpleNamespace
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-_PKG = __name__.rsplit(".", 2)[0]          # "addon", "thermal3d.addon", "bl_ext...addon"
+from .. import batch_flags, limits
+from ..errors import SurveyError
 
 #: Batch options that name an input that must exist (dest names).
 INPUT_PATHS = ("cameras", "image_list", "images", "mesh", "control", "rig", "thermal_cameras",
@@ -45,6 +42,8 @@ OUTPUT_PATHS = ("estimate_rig",)
 #: Set by the campaign itself, not by the file.
 RESERVED = ("out",)
 REQUIRED = ("name", "cameras", "mesh")
+#: Files of the campaign itself in DIR: no survey may take their names.
+CAMPAIGN_FILES = ("campaign.json", "campaign.csv", "campaign.html")
 
 
 class CampaignError(ValueError):
@@ -62,6 +61,7 @@ class Survey:
     name: str
     argv: list[str]                       # the batch command line a worker will run
     out: str                              # DIR/<name>
+    inputs: list[str] = field(default_factory=list)   # the input paths argv names
 
 
 @dataclass
@@ -80,31 +80,8 @@ class _Parser(argparse.ArgumentParser):
         raise _ArgError(message)
 
 
-def batch_module():
-    """scripts/thermal_batch.py of this checkout (or installed extension), as a module."""
-    name = "_thermal3d_batch"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(
-            name, os.path.join(ROOT, "scripts", "thermal_batch.py"))
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod
-        spec.loader.exec_module(mod)
-    return sys.modules[name]
-
-
-def engine() -> SimpleNamespace:
-    """The engine modules _job_options and the batch's checks use (no bpy: not ENGINE's
-    operators), from the package this module belongs to."""
-    names = {"errors": "errors", "limits": "limits", "pipeline": "pipeline",
-             "projection": "texturing.projection", "masks": "images.masks",
-             "harmonise": "texturing.harmonise", "texturing": "texturing.job",
-             "tasks": "inspection.tasks", "alarms": "inspection.alarms",
-             "validation_job": "inspection.validation_job"}
-    return SimpleNamespace(**{k: import_module(f"{_PKG}.{v}") for k, v in names.items()})
-
-
-def _parser(tb) -> argparse.ArgumentParser:
-    ap = tb.parser()
+def _parser() -> argparse.ArgumentParser:
+    ap = batch_flags.parser()
     ap.__class__ = _Parser                 # errors raised, not printed + exit
     return ap
 
@@ -124,7 +101,7 @@ def _kind(a) -> str:
         return "bool-or-str"
     if a.type is float:
         return "number"
-    if a.type is int or getattr(a.type, "__name__", "") == "_views":
+    if a.type is int or a.type is batch_flags.views_arg:
         return "int"
     return "str"
 
@@ -182,6 +159,8 @@ def _name_problem(name) -> str | None:
         return f"'{name}' has '..': it becomes the folder DIR/<name>/"
     if name != name.strip():
         return f"'{name}' begins or ends with a space"
+    if name.casefold() in CAMPAIGN_FILES or name.startswith("."):
+        return f"'{name}' is taken by the campaign's own files in DIR (or hidden)"
     return None
 
 
@@ -237,40 +216,18 @@ def _options(table: dict, where: str, actions: dict, base: str, problems: list) 
     return out
 
 
-def _isolated(tb, t3d, ap, base_argv: list, toks: list):
+def _isolated(ap, base_argv: list, toks: list) -> None:
     """The batch's value checks of one option alone: SurveyError / _ArgError or None."""
     args = ap.parse_args(base_argv + toks)
-    options = tb._job_options(t3d, args)
-    options.check(tb.FLAGS)
-    for k in ("max_control_distance", "max_dt", "time_offset", "rig_scale"):
+    batch_flags.job_options(args).check(batch_flags.FLAGS)
+    for k in batch_flags.RIG_LIMITS:
         if getattr(args, k) is not None:
-            t3d.limits.check(k, getattr(args, k), tb.FLAGS)
+            limits.check(k, getattr(args, k), batch_flags.FLAGS)
 
 
-def _whole(tb, t3d, ap, argv: list) -> None:
-    """The checks thermal_batch.run makes before reading the survey, in its order."""
-    SurveyError = t3d.errors.SurveyError
-    args = ap.parse_args(argv)
-    tb._check_rig_args(args, SurveyError)
-    for k in ("max_control_distance", "max_dt", "time_offset", "rig_scale"):
-        t3d.limits.check(k, getattr(args, k), tb.FLAGS)
-    project = bool(args.images) and not args.no_project
-    options = tb._job_options(t3d, args) if project else None
-    if args.report and not project:
-        raise SurveyError("--report: the survey report needs a projection.",
-                          hint="Give --images with the radiometric images (and leave out "
-                               "--no-project).")
-    if options is not None:
-        options.check(tb.FLAGS)
-    points = t3d.validation_job.load_points(args.control, args.observations)
-    if t3d.validation_job.has_observations(points) and not project and args.observations:
-        raise SurveyError("--observations: the validation report needs a projection.",
-                          args.observations, hint="Give --images with the radiometric TIFFs.")
-    if (args.scale is None) != (args.offset is None):
-        raise SurveyError("--scale and --offset go together (degC = raw * scale + offset).",
-                          hint="Give both, or --units.")
-    if args.images and not os.path.isdir(args.images):
-        raise SurveyError("--images: the image folder is not a folder.", args.images)
+def _whole(ap, argv: list) -> None:
+    """The checks thermal_batch.py makes before reading the survey (batch_flags.checked)."""
+    batch_flags.checked(ap.parse_args(argv))
 
 
 def load_campaign(path: str, out: str | None = None) -> Campaign:
@@ -287,9 +244,7 @@ def load_campaign(path: str, out: str | None = None) -> Campaign:
         raise CampaignError(path, [f"cannot read the file: {e.strerror or e}"]) from None
     except tomllib.TOMLDecodeError as e:
         raise CampaignError(path, [f"not valid TOML: {e}"]) from None
-    tb, t3d = batch_module(), engine()
-    SurveyError = t3d.errors.SurveyError
-    ap = _parser(tb)
+    ap = _parser()
     actions = _actions(ap)
     flags = {s: a.dest for a in actions.values() for s in a.option_strings}
     problems: list[str] = []
@@ -344,7 +299,7 @@ def load_campaign(path: str, out: str | None = None) -> Campaign:
             if d in REQUIRED:
                 continue
             try:
-                _isolated(tb, t3d, ap, head, toks)
+                _isolated(ap, head, toks)
             except (_ArgError, SurveyError) as e:
                 msg = str(e)
                 named = _flag_keys(msg, flags) if isinstance(e, SurveyError) else [d]
@@ -357,12 +312,13 @@ def load_campaign(path: str, out: str | None = None) -> Campaign:
         if not complete:
             continue
         try:
-            _whole(tb, t3d, ap, ok)
+            _whole(ap, ok)
         except (_ArgError, SurveyError) as e:
             msg = str(e)
             d = _flag_key(msg, flags)
             problems.append(f"{where}: " + (f"key {src[d]}: " if d in src else "") + msg)
-        surveys.append(Survey(name, argv, sout))
+        inputs = [toks[1] for d, (_, toks) in opts.items() if d in INPUT_PATHS and len(toks) == 2]
+        surveys.append(Survey(name, argv, sout, inputs))
     if problems:
         raise CampaignError(path, problems)
     return Campaign(path, out, surveys)
