@@ -1,6 +1,6 @@
-"""Campaign files (issue 21, first step): the TOML read and checked whole, every problem
-reported with its survey and key; scripts/thermal_campaign.py exits 2 (bad file) or 3
-(checked; running not implemented yet) and writes nothing. Engine: no bpy."""
+"""Campaign files: the TOML read and checked whole, every problem reported with its survey and
+key; scripts/thermal_campaign.py exits 2 on a bad file (or an unreachable scheduler) and
+writes nothing. Engine: no bpy."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import subprocess
 import pytest
 
 from addon import geometry
-from addon.compute.campaign import CampaignError, load_campaign
+from addon.campaign.file import CampaignError, load_campaign
 from helpers import surveys, synthetic
 from helpers.env import ROOT, python_script_cmd
 
@@ -203,13 +203,11 @@ def test_script_exit_codes_and_nothing_written(site, tmp_path):
     assert "survey 'east': key 'palette'" in r.stderr
     assert "survey 'north/wing': key 'cameras'" in r.stderr
     assert not out.exists()
-    r = _run(str(good), "--out", str(out), "--workers", "4", "--scheduler", "tcp://h:8786",
-             "--resume", "--retries", "2")
-    assert r.returncode == 3, r.stderr
-    assert "running campaigns is not implemented yet: the file was checked (3 surveys)" \
-        in r.stderr
-    for name in ("demo", "east", "west-wing"):
-        assert f"{name}: " in r.stdout and str(out / name) in r.stdout
+    # a good file, but no scheduler at the address: named, exit 2, nothing written
+    r = _run(str(good), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9", "--resume",
+             "--retries", "2")
+    assert r.returncode == 2, r.stderr
+    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in r.stderr
     assert not out.exists()
     r = _run(str(good), "--out", str(out), "--workers", "0")
     assert r.returncode == 2 and "--workers" in r.stderr
