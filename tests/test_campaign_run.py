@@ -149,6 +149,7 @@ def test_exit_status_and_bad_survey_reported(site):
         assert s["temperature_min_C"] == rep["coverage"]["temperature_min_C"]
         assert s["temperature_max_C"] == rep["coverage"]["temperature_max_C"]
         assert s["worker"].startswith("tcp://127.0.0.1:") and s["time_s"] > 0
+        assert 100 < s["peak_rss_MiB"] < 8000                  # the batch process, measured
     csv = (site["out"] / "campaign.csv").read_text().splitlines()
     assert csv[0].split(",")[:3] == ["name", "status", "time_s"]
     assert [r.split(",")[:2] for r in csv[1:]] == [["north", "complete"],

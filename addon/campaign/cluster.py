@@ -37,8 +37,8 @@ from ..outputs import SET_NAMES
 from . import resume
 from .survey_task import SurveyCrashed, run_survey
 
-#: Memory one survey's batch may need (bytes): a demo-sized survey (7 images of 640 x 512, a
-#: 1 k-texel atlas) peaks at 0.65 GB resident; 2 GiB leaves room for 4 k atlases.
+#: Memory one survey's batch may need (bytes): a demo-sized survey (12 images of 320 x 256, a
+#: 0.26 M-texel atlas) peaks at 0.65 GB resident; 2 GiB leaves room for bigger ones.
 MEMORY_PER_JOB = 2 * 2 ** 30
 
 
@@ -231,6 +231,7 @@ def skipped(spec: dict) -> dict:
     """The result of a survey --resume skips: its record's complete run."""
     done = resume.completed(spec["out"]) or {}
     return {"name": spec["name"], "status": "complete", "skipped": True, "returncode": 0,
-            "time_s": done.get("time_s"), "worker": done.get("worker") or "",
+            "time_s": done.get("time_s"), "peak_rss_MiB": done.get("peak_rss_MiB"),
+            "worker": done.get("worker") or "",
             "host": done.get("host") or "", "attempt": done.get("attempt"), "error": "",
             "summary": done.get("summary") or {}}

@@ -3,9 +3,10 @@ complete for the same inputs and options (``--resume``).
 
 ``DIR/<name>/campaign-record.json``: {"name", "complete": the run whose outputs are in the
 folder, or null: {"fingerprint", "summary", "attempt", "worker", "host", "time_s" (s),
-"finished"}; "attempt": the last attempt: {"attempt" (1, 2, ...), "status" ("running",
-"complete", "failed", "crashed"), "digest" (its fingerprint's), "worker", "host",
-"worker_pid", "batch_pid", "started", "finished", "time_s", "returncode", "error"}}.
+"peak_rss_MiB", "finished"}; "attempt": the last attempt: {"attempt" (1, 2, ...), "status"
+("running", "complete", "failed", "crashed"), "digest" (its fingerprint's), "worker",
+"host", "worker_pid", "batch_pid", "started", "finished", "time_s", "returncode",
+"error"}}.
 An attempt that may replace the outputs with those of other inputs or options first drops
 "complete"; one that fails (a refusal leaves the outputs as they were) keeps it.
 
@@ -118,7 +119,7 @@ def end_attempt(out: str, name: str, fp: dict, attempt: dict, summary: dict | No
     if attempt.get("status") == "complete":
         done = {"fingerprint": fp, "summary": summary or {},
                 **{k: attempt.get(k) for k in ("attempt", "worker", "host", "time_s",
-                                               "finished")}}
+                                               "peak_rss_MiB", "finished")}}
     write_record(out, {"name": name, "complete": done,
                        "attempt": dict(attempt, digest=fp["digest"])})
 

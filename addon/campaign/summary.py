@@ -18,7 +18,7 @@ from .survey_task import LOG_NAME
 
 FILES = ("campaign.json", "campaign.csv", "campaign.html")
 COLUMNS = ("name", "status", "time_s", "worker", "attempts", "coverage_percent",
-           "temperature_min_C", "temperature_max_C", "warnings", "error")
+           "temperature_min_C", "temperature_max_C", "warnings", "error", "peak_rss_MiB")
 
 
 def row(res: dict) -> dict:
@@ -33,7 +33,8 @@ def row(res: dict) -> dict:
             "coverage_percent": None if cov is None else round(100 * cov, 2),
             "temperature_min_C": s.get("temperature_min_C"),
             "temperature_max_C": s.get("temperature_max_C"),
-            "warnings": "; ".join(s.get("warnings") or []), "error": res.get("error") or ""}
+            "warnings": "; ".join(s.get("warnings") or []), "error": res.get("error") or "",
+            "peak_rss_MiB": res.get("peak_rss_MiB")}
 
 
 def document(campaign: str, out: str, results: list[dict], info: dict) -> dict:

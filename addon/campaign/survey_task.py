@@ -65,6 +65,17 @@ class SurveyCrashed(RuntimeError):
     the campaign tries it again, on whichever worker is free."""
 
 
+def _wait(proc) -> tuple[int, float | None]:
+    """(exit status as Popen gives it, the process's peak resident memory in MiB or None
+    where the system does not report it)."""
+    if not hasattr(os, "wait4"):                # pragma: no cover - Windows
+        return proc.wait(), None
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    scale = 1 if sys.platform == "darwin" else 1024        # ru_maxrss: bytes on macOS, else KiB
+    return proc.returncode, round(usage.ru_maxrss * scale / 2 ** 20, 1)
+
+
 def _error_lines(text: str) -> str:
     """The batch's error message (its "thermal_batch: error:" lines), else its last lines."""
     lines = text.rstrip().splitlines()
@@ -82,9 +93,10 @@ def run_survey(spec: dict, worker: str = "") -> dict:
     ``worker``: the worker's name for the record.
 
     Returns {"name", "status": "complete" | "failed", "returncode", "time_s" (s, wall
-    clock), "worker", "host", "attempt", "error" (the batch's message, "" when complete),
-    "summary" (addon.campaign.resume.summary of report.json)}. Raises SurveyCrashed when the
-    batch neither finished nor refused its input (killed, crashed)."""
+    clock), "peak_rss_MiB" (the batch's peak resident memory), "worker", "host", "attempt",
+    "error" (the batch's message, "" when complete), "summary" (addon.campaign.resume.summary
+    of report.json)}. Raises SurveyCrashed when the batch neither finished nor refused its
+    input (killed, crashed)."""
     out = spec["out"]
     os.makedirs(out, exist_ok=True)
     argv = list(spec["argv"]) + (["--overwrite"] if spec.get("overwrite") else [])
@@ -108,7 +120,7 @@ def run_survey(spec: dict, worker: str = "") -> dict:
             stdout=log, stderr=subprocess.STDOUT, env=env)
         record["batch_pid"] = proc.pid
         resume.start_attempt(out, name, fp, record)
-        rc = proc.wait()
+        rc, peak = _wait(proc)
         proc.stdin.close()
     elapsed = time.perf_counter() - t0
     with open(log_path, "rb") as f:
@@ -125,10 +137,11 @@ def run_survey(spec: dict, worker: str = "") -> dict:
     summary = resume.summary(out) if rc == 0 else {}
     error = "" if rc == 0 else _error_lines(text)
     result = {"name": spec["name"], "status": status, "returncode": rc, "time_s": elapsed,
+              "peak_rss_MiB": peak,
               "worker": worker, "host": host, "attempt": record["attempt"], "error": error,
               "summary": summary}
     resume.end_attempt(out, name, fp, dict(record, status=status, returncode=rc,
-                                           time_s=elapsed, error=error,
+                                           time_s=elapsed, error=error, peak_rss_MiB=peak,
                                            finished=time.strftime("%Y-%m-%dT%H:%M:%S%z")),
                        summary)
     return result
