@@ -1,7 +1,8 @@
 """Thermal 3D campaign: many surveys of one TOML file, each a thermal_batch.py job, on Dask.
 
-    python scripts/thermal_campaign.py CAMPAIGN.toml --out DIR [--workers N]
+    .venv/bin/python scripts/thermal_campaign.py CAMPAIGN.toml --out DIR [--workers N]
         [--scheduler ADDRESS] [--resume] [--retries K]
+    blender -b --python scripts/thermal_campaign.py -- CAMPAIGN.toml --out DIR [...]
 
 The campaign file (docs/campaign.md) is checked whole first: every problem is printed on
 stderr, one line each naming the survey and the key, with exit status 2, and nothing runs.
@@ -12,13 +13,14 @@ mid-survey: the survey again on another (--retries, default 2); a survey refused
 input: recorded, the others go on. --resume skips the surveys whose outputs are complete for
 the same inputs and options. Progress on stderr; DIR/campaign.json, campaign.csv and
 campaign.html summarise. Exit status 0 when every survey is complete, 2 when any failed.
-Plain Python of the project's .venv (with dask); no Blender of its own: the batch runs as a
-process per survey.
+The project's .venv Python (with Dask) runs each survey's batch with its bpy wheel; inside
+Blender (Dask borrowed from .venv) the batches run with that Blender.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import sys
 import time
@@ -60,7 +62,7 @@ def parser() -> argparse.ArgumentParser:
                          "DIR/campaign.json, .csv, .html")
     ap.add_argument("--workers", type=_positive, metavar="N",
                     help="worker processes of the local cluster, one survey each at a time "
-                         "(default: one per core, at most one per survey and per 2 GiB); "
+                         "(default: one per core, at most one per survey and per 4 GiB); "
                          "each survey gets cores // N compiled threads")
     ap.add_argument("--scheduler", metavar="ADDRESS",
                     help="run on an existing Dask cluster (tcp://host:8786) instead of a "
@@ -75,6 +77,33 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _ensure_dask() -> None:
+    """Make Dask importable: inside Blender (which has no Dask) borrow the checkout's .venv,
+    as thermal_batch.py does for its dependencies."""
+    if importlib.util.find_spec("distributed") is not None:
+        return
+    venv = os.path.join(ROOT, ".venv", "lib", f"python{sys.version_info[0]}."
+                        f"{sys.version_info[1]}", "site-packages")
+    if os.path.isdir(venv):
+        sys.path.append(venv)              # appended: Blender's own numpy keeps precedence
+    if importlib.util.find_spec("distributed") is None:
+        raise SystemExit("thermal_campaign: error: Dask (distributed) is not importable. Run "
+                         "the README's setup command so that .venv exists, and run this with "
+                         ".venv/bin/python.")
+
+
+def _blender() -> str | None:
+    """The Blender executable when this runs inside Blender (`blender -b --python`): the
+    surveys' batches then run with it too."""
+    bpy = sys.modules.get("bpy")
+    return (getattr(bpy.app, "binary_path", "") or None) if bpy is not None else None
+
+
+def _script_args() -> list[str] | None:
+    """Arguments after '--' under `blender -b --python`; None: sys.argv's own."""
+    return sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else None
+
+
 def _say(msg: str) -> None:
     print(f"[thermal3d campaign] {msg}", file=sys.stderr, flush=True)
 
@@ -87,7 +116,7 @@ def _specs(campaign, args, resume):
     for s in campaign.surveys:
         fp = resume.fingerprint(s.argv, s.inputs)
         spec = {"name": s.name, "argv": s.argv, "out": s.out, "inputs": s.inputs,
-                "fingerprint": fp, "overwrite": False, "threads": None}
+                "fingerprint": fp, "overwrite": False, "threads": None, "blender": _blender()}
         if args.resume and resume.is_complete(s.out, fp):
             done.append(skipped(spec))
             continue
@@ -108,7 +137,8 @@ def _made(out: str) -> bool:
 
 
 def main(argv=None) -> int:
-    args = parser().parse_args(argv)
+    args = parser().parse_args(_script_args() if argv is None else argv)
+    _ensure_dask()
     sys.path.insert(0, ROOT)
     from addon.campaign import resume, summary
     from addon.campaign.file import CampaignError, load_campaign
@@ -132,6 +162,9 @@ def main(argv=None) -> int:
         client = None
         try:
             if args.scheduler:
+                if args.workers:
+                    _say("--workers sizes a local cluster: ignored with --scheduler (the "
+                         "cluster's workers run the surveys)")
                 try:
                     client = cluster.Client(args.scheduler, timeout="10s")
                 except (OSError, TimeoutError, ValueError) as e:

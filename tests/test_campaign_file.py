@@ -92,6 +92,12 @@ def test_good_campaign(site, tmp_path):
     i = east.argv.index("--valid-range")
     assert east.argv[i + 1:i + 3] == ["-20.0", "60.0"]
     assert "--points" in west.argv and "--images" not in west.argv
+    # the inputs a resume record follows: every path the survey's arguments name
+    assert set(demo.inputs) == {str(site / "demo" / p) for p in ("sparse/0", "mesh.ply",
+                                                                 "tir")} | {
+        str(site / "materials.json")}
+    assert set(west.inputs) == {str(site / "west" / "sparse"), str(site / "west" / "box.ply"),
+                                str(site / "materials.json")}
     assert not out.exists()
 
 
@@ -134,6 +140,11 @@ name = ".."
 cameras = "east/sparse"
 mesh = "east/box.ply"
 max_dt = 1.0
+
+[[survey]]
+name = "Campaign.html"
+cameras = "east/sparse"
+mesh = "east/box.ply"
 """
 
 
@@ -169,8 +180,9 @@ def test_bad_campaign_reports_every_problem(site, tmp_path):
     has("survey 'EAST'", "mesh", "missing")
     has("survey '..'", "name", "..")
     has("survey '..'", "max_dt", "tandem rig")
+    has("survey 'Campaign.html'", "name", "campaign's own files")
     assert all(ln.startswith(("campaign:", "defaults:", "survey ")) for ln in lines)
-    assert len(lines) == 19, text
+    assert len(lines) == 20, text
     assert not (tmp_path / "out").exists()
 
 

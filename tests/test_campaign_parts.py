@@ -20,7 +20,7 @@ GiB = 2 ** 30
 @pytest.mark.parametrize("surveys,workers,cores,memory,want", [
     (8, None, 2, 24 * GiB, (2, 1)),        # one per core
     (8, None, 16, 64 * GiB, (8, 2)),       # one per survey; the cores shared among them
-    (3, None, 16, 4 * GiB, (2, 8)),        # memory: 2 GiB per survey
+    (3, None, 16, 8 * GiB, (2, 8)),        # memory: 4 GiB per survey
     (1, None, 16, 64 * GiB, (1, 16)),      # one survey: all threads to it
     (8, 3, 16, 64 * GiB, (3, 5)),          # --workers 3: cores // 3 threads each
     (8, 4, 2, 64 * GiB, (4, 1)),           # more workers than cores: 1 thread each

@@ -240,3 +240,79 @@ def test_mesh_missing_at_run_time(tmp_path):
     assert rec["complete"] is None
     assert rec["attempt"]["status"] == "failed" and rec["attempt"]["error"] == res["error"]
     assert not resume.is_complete(str(out), fp)
+
+
+def test_existing_cluster(tmp_path):
+    """--scheduler: a scheduler and a worker started as docs/campaign.md says (the checkout on
+    their PYTHONPATH: without it the scheduler cannot read the task; one Dask thread,
+    THERMAL3D_JOB_THREADS); the survey runs there, with the threads the worker's environment
+    gives it."""
+    dask = os.path.join(os.path.dirname(_python()), "dask")
+    info = tmp_path / "scheduler.json"
+    env = dict(os.environ, PYTHONPATH=ROOT, THERMAL3D_JOB_THREADS="1")
+    logs = open(tmp_path / "cluster.log", "w")
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(info)],
+                              stdout=logs, stderr=logs, env=dict(os.environ, PYTHONPATH=ROOT))]
+    try:
+        _wait_for(info, "address", timeout=60)
+        address = json.loads(info.read_text())["address"]
+        procs.append(subprocess.Popen([dask, "worker", "--scheduler-file", str(info),
+                                       "--nworkers", "1", "--nthreads", "1", "--memory-limit",
+                                       "0", "--no-dashboard"], stdout=logs, stderr=logs,
+                                      env=env, cwd=str(tmp_path)))
+        (tmp_path / "c.toml").write_text(
+            f'[[survey]]\nname = "one"\ncameras = "{DEMO}/sparse/0"\nimages = "{DEMO}/tir"\n'
+            f'mesh = "{DEMO}/mesh.ply"\n')
+        r = subprocess.run([_python(), SCRIPT, str(tmp_path / "c.toml"), "--out",
+                            str(tmp_path / "out"), "--scheduler", address],
+                           capture_output=True, text=True, timeout=600)
+    finally:
+        for p in procs[::-1]:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=60)
+        logs.close()
+    assert r.returncode == 0, r.stderr
+    assert f"Dask cluster {address}, " in r.stderr
+    doc = json.loads((tmp_path / "out" / "campaign.json").read_text())
+    assert doc["scheduler"] == address and doc["counts"]["complete"] == 1
+    assert doc["surveys"][0]["worker"].startswith("tcp://127.0.0.1:")
+    assert doc["surveys"][0]["worker"] != address
+    head = (tmp_path / "out" / "one" / "campaign.log").read_text().splitlines()[0]
+    assert ", 1 threads) at " in head
+    rep = json.loads((tmp_path / "out" / "one" / "report.json").read_text())
+    assert rep["coverage"]["fraction"] == doc["surveys"][0]["coverage"] > 0.9
+
+
+FAKE_BLENDER = """#!{python}
+# `blender -b --python-exit-code 1 --python-expr EXPR -- ARGS` as Blender runs it: EXPR with
+# sys.argv = [blender, ..., '--', ARGS] (here with the bpy wheel)
+import sys
+a = sys.argv
+assert a[1:4] == ["-b", "--python-exit-code", "1"] and a[4] == "--python-expr", a
+expr = a[5]
+sys.argv = [a[0], "-b", "--"] + a[a.index("--") + 1:]
+exec(compile(expr, "<python-expr>", "exec"), {{"__name__": "__main__"}})
+"""
+
+
+def test_batch_run_by_blender(site, tmp_path):
+    """A campaign started in Blender runs each survey's batch with that Blender (`blender -b
+    ... -- ARGS`, here a stand-in that runs Blender's command line on the bpy wheel): the
+    same bits as the campaign's own run of that survey."""
+    fake = tmp_path / "blender"
+    fake.write_text(FAKE_BLENDER.format(python=_python()))
+    fake.chmod(0o755)
+    camp = load_campaign(str(site["base"] / "campaign.toml"), str(tmp_path / "out"))
+    s = camp.surveys[0]
+    assert s.name == "north"
+    res = survey_task.run_survey({"name": s.name, "argv": s.argv, "out": s.out, "threads": 2,
+                                  "fingerprint": resume.fingerprint(s.argv, s.inputs),
+                                  "blender": str(fake)})
+    assert res["status"] == "complete", res["error"]
+    head = open(os.path.join(s.out, "campaign.log")).readline()
+    assert f": {fake} {BATCH} --cameras " in head
+    for name in SAME_BITS:
+        assert open(os.path.join(s.out, name), "rb").read() == \
+            (site["out"] / "north" / name).read_bytes(), name

@@ -37,9 +37,10 @@ from ..outputs import SET_NAMES
 from . import resume
 from .survey_task import SurveyCrashed, run_survey
 
-#: Memory one survey's batch may need (bytes): a demo-sized survey (12 images of 320 x 256, a
-#: 0.26 M-texel atlas) peaks at 0.65 GB resident; 2 GiB leaves room for bigger ones.
-MEMORY_PER_JOB = 2 * 2 ** 30
+#: Memory one survey's batch may need (bytes): measured peaks (bench/bench_campaign.py) are
+#: 0.53 GiB for the demo and 3.9 GiB for a building of 200 images, 1.08 M triangles and a
+#: 4096² atlas.
+MEMORY_PER_JOB = 4 * 2 ** 30
 
 
 @dataclass
@@ -207,6 +208,13 @@ def run_surveys(client: Client, specs: list[dict], retries: int = 2,
                 queue.add(submit(name))
                 continue
             res = _lost(name, why, attempts[name])
+        except Exception as e:                 # noqa: BLE001 - one survey's, the rest go on
+            res = _lost(name, f"{type(e).__name__}: {e}", attempts[name])
+            res["error"] = f"the campaign's task failed: {type(e).__name__}: {e}"
+            if "deserializ" in str(e):
+                res["error"] += (" Start the scheduler and the workers with this checkout on "
+                                 "their PYTHONPATH (docs/campaign.md, 'On an existing "
+                                 "cluster').")
         results[name] = res
         failed += res["status"] != "complete"
         if progress:

@@ -39,8 +39,8 @@ THREAD_VARIABLES = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREAD
 
 # Run in the batch process before the script: on Linux, ask the kernel for SIGKILL when the
 # worker ends (PR_SET_PDEATHSIG; and end now if it already has); everywhere, exit when stdin
-# (the worker's pipe) closes; then run the script as `python scripts/thermal_batch.py ARGS`.
-_BOOT = """import os, runpy, sys, threading
+# (the worker's pipe) closes.
+_WATCH = """import os, runpy, sys, threading
 if sys.platform.startswith("linux"):
     import ctypes, ctypes.util
     libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
@@ -55,9 +55,20 @@ def _watch():
         pass
     os._exit(137)
 threading.Thread(target=_watch, daemon=True).start()
-sys.argv = sys.argv[1:]
-runpy.run_path(sys.argv[0], run_name="__main__")
 """
+
+
+def batch_command(argv: list[str], blender: str | None = None) -> list[str]:
+    """The command line of the batch on ``argv``, as a user runs it: ``python
+    scripts/thermal_batch.py ARGS`` (this Python: the bpy wheel's), or with ``blender`` (a
+    Blender executable: a campaign started in Blender) ``blender -b --python-exit-code 1
+    --python-expr ... -- ARGS``; the watch (above) first."""
+    if blender:
+        run = f"runpy.run_path({BATCH!r}, run_name='__main__')\n"
+        return [blender, "-b", "--python-exit-code", "1", "--python-expr", _WATCH + run,
+                "--", *argv]
+    run = "sys.argv = sys.argv[1:]\nrunpy.run_path(sys.argv[0], run_name='__main__')\n"
+    return [sys.executable, "-c", _WATCH + run, BATCH, *argv]
 
 
 class SurveyCrashed(RuntimeError):
@@ -89,7 +100,8 @@ def run_survey(spec: dict, worker: str = "") -> dict:
     """Run one survey: ``spec`` = {"name", "argv" (the batch's arguments, writing --out
     DIR/<name>), "out" (DIR/<name>), "inputs" (the input paths), "threads" (compiled threads
     for the batch), "attempt" (1, 2, ...), "fingerprint" (addon.campaign.resume.fingerprint),
-    "overwrite" (pass --overwrite: the campaign's own earlier outputs are redone)};
+    "overwrite" (pass --overwrite: the campaign's own earlier outputs are redone), "blender"
+    (optional: a Blender executable to run the batch with, see batch_command)};
     ``worker``: the worker's name for the record.
 
     Returns {"name", "status": "complete" | "failed", "returncode", "time_s" (s, wall
@@ -111,13 +123,15 @@ def run_survey(spec: dict, worker: str = "") -> dict:
     log_path = os.path.join(out, LOG_NAME)
     t0 = time.perf_counter()
     with open(log_path, "ab") as log:
-        log.write(f"=== attempt {record['attempt']} on {worker or host} (pid {os.getpid()}) "
-                  f"at {record['started']}: {BATCH} {' '.join(argv)}\n".encode())
+        log.write(f"=== attempt {record['attempt']} on {worker or host} (pid {os.getpid()}, "
+                  f"{env['NUMBA_NUM_THREADS']} threads) at {record['started']}: "
+                  f"{spec.get('blender') or sys.executable} {BATCH} {' '.join(argv)}\n"
+                  .encode())
         log.flush()
         start = log.tell()
-        proc = subprocess.Popen(
-            [sys.executable, "-c", _BOOT, BATCH, *argv], stdin=subprocess.PIPE,
-            stdout=log, stderr=subprocess.STDOUT, env=env)
+        proc = subprocess.Popen(batch_command(argv, spec.get("blender")),
+                                stdin=subprocess.PIPE, stdout=log, stderr=subprocess.STDOUT,
+                                env=env)
         record["batch_pid"] = proc.pid
         resume.start_attempt(out, name, fp, record)
         rc, peak = _wait(proc)
