@@ -153,3 +153,18 @@ def test_progress_bar():
     assert line.startswith("[####....] 2/4 surveys done, 1 failed, 2 to go, 00:0")
     p.message("survey 'x': complete")
     assert buf.getvalue().splitlines()[1] == "survey 'x': complete"
+
+
+def test_threads_on_an_existing_cluster():
+    """A survey on a worker of an existing cluster: THERMAL3D_JOB_THREADS, else the host's
+    cores over its Dask worker processes (two here)."""
+    client = cluster.local_client(cluster.plan(2, 2, cores=2), dashboard=False)
+    try:
+        want = max(1, cluster.available_cores() // 2)
+        assert client.submit(cluster.threads_here, None, pure=False).result() == want
+        assert client.submit(cluster.threads_here, 3, pure=False).result() == 3
+        client.run(lambda: os.environ.update(THERMAL3D_JOB_THREADS="5"))   # in the workers
+        assert client.submit(cluster.threads_here, None, pure=False).result() == 5
+    finally:
+        client.close()
+        client.cluster.close()

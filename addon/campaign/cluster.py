@@ -103,7 +103,7 @@ def dashboard_link(client: Client) -> str | None:
         return None
 
 
-def _threads_here(threads: int | None) -> int:
+def threads_here(threads: int | None) -> int:
     """Compiled threads for a survey on this worker: ``threads`` (a LocalCluster's plan),
     else THERMAL3D_JOB_THREADS, else this host's cores over its Dask worker processes."""
     if threads:
@@ -122,7 +122,7 @@ def _threads_here(threads: int | None) -> int:
 
 def survey_task(spec: dict) -> dict:
     """The Dask task of one survey: addon.campaign.survey_task.run_survey on this worker."""
-    spec = dict(spec, threads=_threads_here(spec.get("threads")))
+    spec = dict(spec, threads=threads_here(spec.get("threads")))
     return run_survey(spec, worker=get_worker().address)
 
 
