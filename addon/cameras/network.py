@@ -46,9 +46,10 @@ def check_pose(R, t, path=None, line=None, name: str = "") -> tuple[np.ndarray, 
     if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
         raise SurveyError(f"{who}the pose contains NaN or infinite values.", path, line,
                           "Re-export the survey from the reconstruction software.")
-    err = np.abs(R @ R.T - np.eye(3)).max()
-    det = np.linalg.det(R)
-    if err > 1e-4 or det < 0:
+    with np.errstate(over="ignore", invalid="ignore"):   # huge entries: err = inf, refused
+        err = np.abs(R @ R.T - np.eye(3)).max()
+        det = np.linalg.det(R)
+    if not err <= 1e-4 or not det >= 0:
         raise SurveyError(
             f"{who}the rotation is not a rotation matrix (|R R^T - I| = {err:.2g}, "
             f"det = {det:.4g}).", path, line,
