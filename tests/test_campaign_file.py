@@ -226,6 +226,19 @@ def test_script_exit_codes_and_nothing_written(site, tmp_path):
     assert not out.exists()
 
 
+def test_the_example_campaign():
+    """docs/examples/campaign.toml, as docs/campaign.md tells users to run it, is a good
+    file: its two surveys of the demo, with their own options."""
+    camp = load_campaign(os.path.join(ROOT, "docs", "examples", "campaign.toml"),
+                         os.path.join(ROOT, "out", "campaign"))
+    north, south = camp.surveys
+    assert (north.name, south.name) == ("north-wing", "south-wing")
+    assert north.argv[north.argv.index("--cameras") + 1] == os.path.join(ROOT, "demo",
+                                                                           "sparse", "0")
+    assert south.argv[south.argv.index("--palette") + 1] == "rainbow"
+    assert "--emissivity" in south.argv and "--emissivity" not in north.argv
+
+
 def test_default_out_beside_the_file(site):
     path = site / "spring.toml"
     path.write_text(GOOD)

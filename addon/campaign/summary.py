@@ -101,7 +101,9 @@ td:nth-child(7){{text-align:right}}</style></head><body>
 <h1>Thermal 3D campaign</h1>
 <p>{esc(doc["campaign"])}: {c["surveys"]} surveys, {c["complete"]} complete ({c["skipped"]}
 already complete and skipped), {c["failed"]} failed. {esc(doc.get("cluster", ""))};
-wall time {_num(doc.get("wall_s"), ".1f")} s; finished {esc(doc.get("finished", ""))}.</p>
+wall time {_num(doc.get("wall_s"), ".1f")} s; finished {esc(doc.get("finished", ""))}.
+T min and max: the range of each survey's texture T (apparent temperature, before any
+emissivity correction) over the texels seen.</p>
 <table>{head}
 {chr(10).join(rows)}
 </table></body></html>
