@@ -160,12 +160,8 @@ class THERMAL3D_OT_survey_report(bpy.types.Operator):
     def execute(self, context):
         from ..addon.delivery import report as report_engine  # ReportLab, when asked for
 
-        obj = thermal_scene.active_thermal_object(context)
         try:
-            if obj is None:
-                raise SurveyError("no thermal texture object is active.",
-                                  hint="Select the '... thermal' object made by Project "
-                                       "Thermal Images.")
+            obj = thermal_scene.require_thermal_object(context)
             out = bpy.path.abspath(self.output_dir)
             if out.startswith("//") or not os.path.isabs(out):
                 raise SurveyError("the output folder is relative to an unsaved .blend file.",

@@ -150,6 +150,19 @@ def active_thermal_object(context):
     return None
 
 
+def require_thermal_object(context):
+    """The active thermal texture object (active_thermal_object); SurveyError saying which
+    object to select when there is none."""
+    from ..addon.errors import SurveyError
+
+    obj = active_thermal_object(context)
+    if obj is None:
+        raise SurveyError("no thermal texture object is active.",
+                          hint="Select the '... thermal' object made by Project Thermal "
+                               "Images.")
+    return obj
+
+
 def atlas_from_object(obj):
     """The engine's Atlas of a textured object made by build_thermal_object (world space)."""
     from ..addon.errors import SurveyError

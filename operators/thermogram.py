@@ -41,6 +41,12 @@ _KINDS = [("SPOT", "Spot", "Click: the temperature at a pixel"),
 PREVIEW: dict = {}
 
 
+def camera_property(description: str = "Survey camera (default: the Image Editor's "
+                                        "thermogram, else the active object)"):
+    """The operators' ``camera`` option: a survey camera's name, empty for the default."""
+    return StringProperty(name="Camera", default="", description=description)
+
+
 class THERMAL3D_OT_open_thermogram(bpy.types.Operator):
     """Open the survey camera's radiometric image as temperatures in the Image Editor: a
     float image of °C (Non-Color, kept in the .blend) and its colours in the Display
@@ -50,8 +56,7 @@ class THERMAL3D_OT_open_thermogram(bpy.types.Operator):
     bl_label = "Open Thermogram"
     bl_options = {"REGISTER", "UNDO"}
 
-    camera: StringProperty(name="Camera", default="",
-                           description="Survey camera (default: the active object)")
+    camera: camera_property("Survey camera (default: the active object)")
     filepath: StringProperty(name="Image File", subtype="FILE_PATH", default="",
                              description="The radiometric image to read (default: found from "
                                          "the projection's report, the camera's background "
@@ -105,9 +110,7 @@ class THERMAL3D_OT_thermogram_recolour(bpy.types.Operator):
     bl_label = "Update Colours"
     bl_options = {"REGISTER", "UNDO"}
 
-    camera: StringProperty(name="Camera", default="",
-                           description="Survey camera (default: the Image Editor's thermogram, "
-                                       "else the active object)")
+    camera: camera_property()
 
     def execute(self, context):
         try:
@@ -127,8 +130,7 @@ class THERMAL3D_OT_thermogram_add(bpy.types.Operator):
     bl_label = "Add Measurement"
     bl_options = {"REGISTER", "UNDO"}
 
-    camera: StringProperty(name="Camera", default="",
-                           description="Survey camera (default: the Image Editor's thermogram)")
+    camera: camera_property("Survey camera (default: the Image Editor's thermogram)")
     kind: EnumProperty(name="Kind", items=_KINDS, default="SPOT",
                        description="Spot, box, ellipse or line")
     u0: FloatProperty(name="u0", description="First position, pixels from the left edge")
@@ -182,9 +184,7 @@ class THERMAL3D_OT_thermogram_remove(bpy.types.Operator):
     bl_label = "Remove Measurement"
     bl_options = {"REGISTER", "UNDO"}
 
-    camera: StringProperty(name="Camera", default="",
-                           description="Survey camera (default: the Image Editor's thermogram, "
-                                       "else the active object)")
+    camera: camera_property()
     index: IntProperty(name="Index", default=-1, min=-1,
                        description="The measurement to remove (default: the active one)")
 
@@ -335,9 +335,7 @@ class THERMAL3D_OT_thermogram_export(bpy.types.Operator, ExportHelper):
     all_cameras: BoolProperty(name="All Cameras", default=True,
                               description="The measurements of every camera (else only the "
                                           "shown thermogram's)")
-    camera: StringProperty(name="Camera", default="",
-                           description="Survey camera (default: the Image Editor's thermogram, "
-                                       "else the active object)")
+    camera: camera_property()
 
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:
@@ -413,9 +411,7 @@ class THERMAL3D_OT_thermogram_to_cursor(bpy.types.Operator):
     bl_label = "3D Cursor to Point"
     bl_options = {"REGISTER", "UNDO"}
 
-    camera: StringProperty(name="Camera", default="",
-                           description="Survey camera (default: the Image Editor's thermogram, "
-                                       "else the active object)")
+    camera: camera_property()
 
     def execute(self, context):
         try:

@@ -105,12 +105,8 @@ class THERMAL3D_OT_validation_report(bpy.types.Operator):
         from ..addon.inspection import validation_job
         from ..addon.inspection.validation import ValidationParams
 
-        obj = thermal_scene.active_thermal_object(context)
         try:
-            if obj is None:
-                raise SurveyError("no thermal texture object is active.",
-                                  hint="Select the '... thermal' object made by Project "
-                                       "Thermal Images.")
+            obj = thermal_scene.require_thermal_object(context)
             control = bpy.path.abspath(self.control_path) if self.control_path else ""
             if not control:
                 raise SurveyError("no control point file is chosen.",

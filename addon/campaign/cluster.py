@@ -159,10 +159,10 @@ class Progress:
         self.stream.flush()
 
 
-def _lost(name: str, error: str, attempts: int) -> dict:
+def _failed(name: str, error: str, attempts: int) -> dict:
+    """The result of a survey whose task did not return one (``error``: why)."""
     return {"name": name, "status": "failed", "returncode": None, "time_s": None,
-            "worker": "", "host": "", "attempt": attempts, "summary": {},
-            "error": f"lost {attempts} time(s), not retried again: {error}"}
+            "worker": "", "host": "", "attempt": attempts, "summary": {}, "error": error}
 
 
 def run_surveys(client: Client, specs: list[dict], retries: int = 2,
@@ -207,14 +207,14 @@ def run_surveys(client: Client, specs: list[dict], retries: int = 2,
                                      f"{why}; trying again")
                 queue.add(submit(name))
                 continue
-            res = _lost(name, why, attempts[name])
+            res = _failed(name, f"lost {attempts[name]} time(s), not retried again: {why}",
+                          attempts[name])
         except Exception as e:                 # noqa: BLE001 - one survey's, the rest go on
-            res = _lost(name, f"{type(e).__name__}: {e}", attempts[name])
-            res["error"] = f"the campaign's task failed: {type(e).__name__}: {e}"
+            why = f"the campaign's task failed: {type(e).__name__}: {e}"
             if "deserializ" in str(e):
-                res["error"] += (" Start the scheduler and the workers with this checkout on "
-                                 "their PYTHONPATH (docs/campaign.md, 'On an existing "
-                                 "cluster').")
+                why += (" Start the scheduler and the workers with this checkout on their "
+                        "PYTHONPATH (docs/campaign.md, 'On an existing cluster').")
+            res = _failed(name, why, attempts[name])
         results[name] = res
         failed += res["status"] != "complete"
         if progress:

@@ -25,8 +25,7 @@ def row(res: dict) -> dict:
     """One survey's row (COLUMNS) from its result (addon.campaign.survey_task.run_survey)."""
     s = res.get("summary") or {}
     cov = s.get("coverage")
-    status = "skipped (complete)" if res.get("skipped") else res["status"]
-    return {"name": res["name"], "status": status,
+    return {"name": res["name"], "status": _status(res),
             "time_s": None if res.get("time_s") is None else round(res["time_s"], 2),
             "worker": res.get("worker") or res.get("host") or "",
             "attempts": res.get("attempt"),
@@ -81,7 +80,7 @@ def _html(doc: dict, out: str) -> str:
         links.append(f'<a href="{esc(s["log"])}">messages</a>')
         cls = "ok" if s["status"] == "complete" else "bad"
         rows.append(
-            f'<tr class="{cls}"><td>{esc(s["name"])}</td><td>{esc(row_status(s))}</td>'
+            f'<tr class="{cls}"><td>{esc(s["name"])}</td><td>{esc(_status(s))}</td>'
             f'<td>{_num(s["time_s"], ".1f")}</td><td>{esc(str(s["worker"] or ""))}</td>'
             f'<td>{_num(s["coverage_percent"], ".1f")}</td>'
             f'<td>{_num(s["temperature_min_C"], ".2f")}</td>'
@@ -110,8 +109,9 @@ emissivity correction) over the texels seen.</p>
 """
 
 
-def row_status(s: dict) -> str:
-    return "skipped (complete)" if s.get("skipped") else s["status"]
+def _status(res: dict) -> str:
+    """A survey's status as the CSV and the page show it."""
+    return "skipped (complete)" if res.get("skipped") else res["status"]
 
 
 def write(out: str, campaign: str, results: list[dict], info: dict) -> dict:
